@@ -1,0 +1,26 @@
+"""wristjax: a differentiable, batched JAX simulator of the FES-driven human wrist.
+
+Model: Bó, Poignet, Zhang & Ang, "FES-controlled co-contraction strategies for
+pathological tremor compensation" (IROS 2009), with the decisions of MODEL.md.
+The library never changes JAX's global configuration: enable float64 yourself
+(``jax.config.update("jax_enable_x64", True)``) for solves and tests.
+"""
+
+from . import activation, curves, fes, geometry, joint, muscle, solvers  # noqa: F401
+from .inputs import PulseTrain, Signal, constant, make_inputs, sampled, sinusoid, sum_of_sinusoids
+from .model import VARIANTS, State, net_moment_static
+from .params import (
+    PARAMETER_TABLE,
+    JointParams,
+    MuscleParams,
+    Params,
+    default_params,
+    load_params,
+    parameter_table_markdown,
+    save_params,
+    validate_params,
+)
+from .simulate import DEFAULT_DT, Trajectory, simulate
+from .statics import STATUS_NAMES, release_equilibrium
+
+__version__ = "0.1.0"

@@ -1,0 +1,52 @@
+"""Command-line interface: ``wristjax <command> [options]`` (``wristjax --help``).
+
+Each command lives in its own module under :mod:`wristjax.commands` and exposes
+``register(subparsers)``; the list below is the whole registry.  The CLI enables
+float64 (``jax_enable_x64``) before any computation: solves need it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+COMMANDS = ("run", "simulate", "sweep", "tremor", "fit")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="wristjax",
+        description="Differentiable JAX simulator of the FES-driven wrist (Bó et al. co-contraction model). "
+        "All quantities in SI units (rad, s, N, m, N·m).",
+    )
+    parser.add_argument("--float32", action="store_true",
+                        help="compute in float32 instead of the default float64 (faster, less accurate)")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in COMMANDS:
+        try:
+            mod = importlib.import_module(f"wristjax.commands.{name}")
+        except ModuleNotFoundError as e:
+            if e.name == f"wristjax.commands.{name}":
+                continue  # command not part of this build
+            raise
+        mod.register(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    import jax  # noqa: PLC0415
+
+    if not args.float32:
+        jax.config.update("jax_enable_x64", True)
+    try:
+        return int(args.func(args) or 0)
+    except ValueError as e:
+        print(f"wristjax {args.command}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,26 @@
+"""Options and helpers shared by several commands."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_params_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--params", type=Path, default=None,
+                   help="parameter file (TOML, as written by wristjax.save_params); default: built-in defaults")
+    p.add_argument("--muscles", default="FCR,ECRL,ECRB",
+                   help="comma-separated muscles for the default parameters (FCR, ECRL, ECRB, ECU, FCU); "
+                        "ignored with --params (default: %(default)s)")
+
+
+def load_params_from_args(args):
+    import wristjax as wj  # noqa: PLC0415
+
+    if args.params is not None:
+        return wj.load_params(args.params)
+    return wj.default_params(tuple(m.strip() for m in args.muscles.split(",") if m.strip()))
+
+
+def progress(msg: str) -> None:
+    print(f"[wristjax] {msg}", flush=True)

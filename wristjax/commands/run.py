@@ -1,0 +1,60 @@
+"""``wristjax run``: the main job on the built-in defaults (what ./scripts/run calls).
+
+It runs each stage of :data:`STAGES` in order, each writing into its own
+subfolder of ``--out`` and returning summary lines that are printed at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from ._common import add_params_options, load_params_from_args, progress
+
+
+def _stage_simulation(params, out: Path, args) -> list[str]:
+    """Default tremor simulation of the three variants (θ(t) plot)."""
+    from .simulate import run as run_sim  # noqa: PLC0415
+
+    ns = argparse.Namespace(**{**vars(args), "variant": "all", "duration": 2.0, "dt": 2e-4, "save_every": 5,
+                               "u_h": 0.0, "e_af": 0.2, "e_ae": 0.2, "fes_amplitude": None, "fes_width": 250e-6,
+                               "fes_frequency": 40.0, "tremor_amplitude": 0.1, "tremor_frequency": 5.0,
+                               "theta0": None, "out": out})
+    run_sim(ns)
+    return [f"simulation: trajectories of the three variants and theta.png in {out}/"]
+
+
+# (name, function(params, out_dir, args) -> summary lines)
+STAGES = [
+    ("simulation", _stage_simulation),
+]
+
+
+def register(sub) -> None:
+    p = sub.add_parser("run", help="the main job on the defaults: every study, with figures, into --out",
+                       description="Run the main job: " + "; ".join(n for n, _ in STAGES) + ".")
+    add_params_options(p)
+    p.add_argument("--out", type=Path, default=Path("results"), help="results folder (default: %(default)s)")
+    p.add_argument("--only", default=None, help="comma-separated subset of stages: " + ", ".join(n for n, _ in STAGES))
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    params = load_params_from_args(args)
+    out = Path(args.out)
+    only = None if args.only is None else {s.strip() for s in args.only.split(",")}
+    summary = []
+    for name, fn in STAGES:
+        if only is not None and name not in only:
+            continue
+        t0 = time.time()
+        progress(f"stage '{name}' ...")
+        lines = fn(params, out / name, args)
+        summary += lines
+        progress(f"stage '{name}' done in {time.time() - t0:.1f} s")
+    print("\nSummary")
+    for line in summary:
+        print(f"  {line}")
+    print(f"\nAll results are in {out.resolve()}/")
+    return 0

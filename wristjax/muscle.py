@@ -1,0 +1,236 @@
+"""One musculotendon unit with its spindle: contraction dynamics and steady state.
+
+Everything here acts on ONE muscle: ``mp`` is a :class:`~wristjax.params.MuscleParams`
+whose leaves are scalars (``lmt_coef``: ``(6,)``); callers ``vmap`` over muscles.
+
+Compliant-tendon contraction (paper §II-B, MODEL.md §2): the CE length l_m is a
+state; the CE velocity solves the force balance
+``F_se(eps) = a f_l(l_m, a) f_v(v, a) + F_pe(l_m) + d_ce v`` (:func:`ce_velocity`).
+The small parallel damping ``d_ce`` is the documented regularisation that makes
+the balance solvable when a·f_l -> 0 or the tendon force exceeds the eccentric
+asymptote (MODEL.md §8).
+
+Spindle (paper §II-D, MODEL.md §4/§8): an intrafusal Hill unit spanning the fibre,
+l_m = (1 - φ) l_if + φ (1 + ε_if), with l_if the intrafusal CE length in units of
+its optimum (1 - φ) l0 and ε_if the strain of the sensory region.  Its CE velocity
+is solved like the extrafusal one.  Intrafusal activation follows the descending
+drive (α-γ co-activation), not FES.  The spindle reports max(ε_if, 0).
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from .curves import (
+    force_length,
+    force_velocity,
+    force_velocity_inverse,
+    passive_force,
+    tendon_force,
+    tendon_force_inverse,
+    v_max,
+)
+from .geometry import moment_arm, mt_length
+from .solvers import root_scalar
+
+__all__ = [
+    "tendon_strain",
+    "ce_velocity",
+    "spindle_strain",
+    "intrafusal_velocity",
+    "reflex_output",
+    "spindle_static_strain",
+    "steady_state",
+    "rigid_fibre_length",
+]
+
+_V_ITERS = 8
+_EPS_ITERS = 12
+_LM_ITERS = 12
+
+
+# ---------------------------------------------------------------------------------------
+# velocity solve (shared by extrafusal and intrafusal CE)
+# ---------------------------------------------------------------------------------------
+def _h_velocity(v, args):
+    A, R, d, vmax, v_sh, v_shl, v_ml = args
+    return A * force_velocity(v, vmax, v_sh, v_shl, v_ml) + d * v - R
+
+
+def _solve_velocity(A, R, d, vmax, v_sh, v_shl, v_ml):
+    """v with A f_v(v) + d v = R; A = a f_l >= 0, d > 0 (monotone, unique root).
+
+    Region analysis gives a tight bracket and an exact d = 0 initial guess from the
+    closed-form inverse of eq. (6): R < -d vmax -> v = R/d (below -vmax); R <= A ->
+    v in [-vmax, 0]; else v > 0.
+    """
+    d = jnp.maximum(d, 1e-12)
+    Asafe = jnp.maximum(A, 1e-30)
+    v_cf = force_velocity_inverse(R / Asafe, vmax, v_sh, v_shl, v_ml)
+    # region B: [-vmax, 0]
+    loB, hiB = -vmax, jnp.zeros_like(vmax)
+    x0B = jnp.clip(v_cf, -vmax, 0.0)
+    # region C: v > 0, bracket [max(0, (R - A v_ml)/d), min((R - A)/d, v_cf)]
+    loC = jnp.maximum(0.0, (R - A * v_ml) / d)
+    hiC = (R - A) / d
+    hiC = jnp.where(R < A * v_ml, jnp.minimum(hiC, v_cf), hiC)
+    hiC = jnp.maximum(hiC, loC)
+    x0C = hiC
+    inA = R < -d * vmax
+    inB = (~inA) & (R <= A)
+    lo = jnp.where(inB, loB, loC)
+    hi = jnp.where(inB, hiB, hiC)
+    x0 = jnp.where(inB, x0B, x0C)
+    # region A handled exactly; give the solver a harmless bracket there
+    lo = jnp.where(inA, -2.0 * vmax, lo)
+    hi = jnp.where(inA, -vmax, hi)
+    v = root_scalar(_h_velocity, (A, R, d, vmax, v_sh, v_shl, v_ml), lo, hi, x0, _V_ITERS)
+    return jnp.where(inA, R / d, v)
+
+
+def tendon_strain(l_m, theta, mp):
+    """Tendon strain ε = (L_MT(θ) - l0 l_m - l_ts) / l_ts (dimensionless)."""
+    return (mt_length(theta, mp.lmt_coef) - mp.l0 * l_m - mp.l_ts) / mp.l_ts
+
+
+def ce_velocity(l_m, a, F_t, mp):
+    """Extrafusal CE velocity [l0/s] from the force balance with a compliant tendon.
+
+    Solves F_t = a f_l(l_m, a) f_v(v, a) + F_pe(l_m) + d_ce v (eqs. (3)-(9)) by
+    bracketed Newton from the closed-form inverse; differentiable implicitly.
+
+    Args: l_m normalised CE length; a activation; F_t tendon force / F0; mp one muscle.
+    """
+    A = a * force_length(l_m, a, mp.l_sh, mp.l_oo, mp.l_shft)
+    R = F_t - passive_force(l_m, mp.pe_sh, mp.pe_xm)
+    return _solve_velocity(A, R, mp.d_ce, v_max(a, mp.v_vm, mp.v_rat), mp.v_sh, mp.v_shl, mp.v_ml)
+
+
+def spindle_strain(l_m, l_if, mp):
+    """Sensory-region strain ε_if from l_m = (1 - φ) l_if + φ (1 + ε_if)."""
+    phi = mp.phi_if
+    return (l_m - (1.0 - phi) * l_if) / phi - 1.0
+
+
+def intrafusal_velocity(l_if, a_if, eps_if, mp):
+    """Intrafusal CE velocity [l_if0/s]: F_s(ε_if) = a_if f_l f_v(v) + F_pe(l_if) + d_if v."""
+    F_s = tendon_force(eps_if, mp.se_sh, mp.eps0_if)
+    A = a_if * force_length(l_if, a_if, mp.l_sh, mp.l_oo, mp.l_shft)
+    R = F_s - passive_force(l_if, mp.pe_sh, mp.pe_xm)
+    return _solve_velocity(A, R, mp.d_if, v_max(a_if, mp.v_vm_if, mp.v_rat), mp.v_sh, mp.v_shl, mp.v_ml)
+
+
+def reflex_output(eps_if, eps_if_rate, mp):
+    """Spindle output u_rf = max(k_rfs ε⁺ + k_rfd ε̇⁺, 0), eq. (12), before the delay.
+
+    The spindle reports ε⁺ = max(ε_if, 0) (a slack sensory region reports 0, never a
+    negative strain; MODEL.md §8) and its rate only while taut.
+    """
+    taut = eps_if > 0.0
+    e = jnp.where(taut, eps_if, 0.0)
+    r = jnp.where(taut, eps_if_rate, 0.0)
+    return jnp.maximum(mp.k_rfs * e + mp.k_rfd * r, 0.0)
+
+
+def rigid_fibre_length(theta, mp):
+    """Fibre length with a rigid tendon (l_t = l_ts): (L_MT(θ) - l_ts) / l0."""
+    return (mt_length(theta, mp.lmt_coef) - mp.l_ts) / mp.l0
+
+
+# ---------------------------------------------------------------------------------------
+# steady state (v = 0, a = e_m, static reflex)
+# ---------------------------------------------------------------------------------------
+def _g_spindle(eps, args):
+    l_m, a_if, phi, se_sh, eps0_if, l_sh, l_oo, l_shft, pe_sh, pe_xm = args
+    l_if = (l_m - phi * (1.0 + eps)) / (1.0 - phi)
+    return (tendon_force(eps, se_sh, eps0_if) - a_if * force_length(l_if, a_if, l_sh, l_oo, l_shft)
+            - passive_force(l_if, pe_sh, pe_xm))
+
+
+def spindle_static_strain(l_m, a_if, mp):
+    """Steady sensory-region strain ε_if >= 0 at fibre length l_m (intrafusal v = 0).
+
+    Solves F_s(ε) = a_if f_l(l_if) + F_pe(l_if), l_if = (l_m - φ(1 + ε))/(1 - φ);
+    returns 0 when the spindle is slack (the balance holds at ε <= 0).
+    """
+    args = (l_m, a_if, mp.phi_if, mp.se_sh, mp.eps0_if, mp.l_sh, mp.l_oo, mp.l_shft, mp.pe_sh, mp.pe_xm)
+    g0 = _g_spindle(jnp.zeros_like(l_m), args)
+    l_if0 = (l_m - mp.phi_if) / (1.0 - mp.phi_if)
+    hi = tendon_force_inverse(a_if + passive_force(l_if0, mp.pe_sh, mp.pe_xm) + 1e-9, mp.se_sh, mp.eps0_if)
+    eps = root_scalar(_g_spindle, args, jnp.zeros_like(l_m), hi, 0.5 * hi, _EPS_ITERS, "chandrupatla")
+    return jnp.where(g0 >= 0.0, 0.0, eps)
+
+
+def _activation_static(l_m, e_a, u_h, a_if, mp):
+    eps_if = spindle_static_strain(l_m, a_if, mp)
+    u_rf = jnp.maximum(mp.k_rfs * eps_if, 0.0)
+    return jnp.clip(u_h + u_rf + e_a, 0.0, 1.0), eps_if, u_rf
+
+
+def _q_fibre(l_m, args):
+    theta, e_a, u_h, a_if, mp = args
+    eps = tendon_strain(l_m, theta, mp)
+    a, _, _ = _activation_static(l_m, e_a, u_h, a_if, mp)
+    return (tendon_force(eps, mp.se_sh, mp.eps0_se) - a * force_length(l_m, a, mp.l_sh, mp.l_oo, mp.l_shft)
+            - passive_force(l_m, mp.pe_sh, mp.pe_xm))
+
+
+def _q_fibre_noreflex(l_m, args):
+    theta, a, mp = args
+    eps = tendon_strain(l_m, theta, mp)
+    return (tendon_force(eps, mp.se_sh, mp.eps0_se) - a * force_length(l_m, a, mp.l_sh, mp.l_oo, mp.l_shft)
+            - passive_force(l_m, mp.pe_sh, mp.pe_xm))
+
+
+def steady_state(theta, e_a, u_h, mp, variant: str = "full"):
+    """Steady state of one muscle at a fixed wrist angle (θ̇ = 0).
+
+    Fibre (and intrafusal) lengths in force balance at zero velocity, a = e_m,
+    natural excitation at its static value e_n = u_h + u_rf with the static reflex
+    u_rf = k_rfs ε_if (MODEL.md §6).  A slack muscle (a = 0, slack tendon) takes the
+    length at which its tendon just becomes taut (MODEL.md §8).
+
+    Args:
+        theta: wrist angle [rad]; e_a: FES excitation of this muscle; u_h: descending
+            drive; mp: one muscle's parameters; variant: "full" (compliant tendon and
+            spindle), "simplified" (rigid tendon, no reflex) or "no_muscle" (as
+            "simplified", force reported 0).
+
+    Returns:
+        dict with ``l_m``, ``l_if``, ``a``, ``a_if``, ``e_n``, ``eps_if``, ``u_rf``,
+        ``eps_t`` (tendon strain), ``F_norm`` (force / F0), ``F`` [N], ``r`` [m],
+        ``moment`` [N·m] (signed, + = flexing) and ``residual`` (force balance / F0).
+    """
+    a_if = jnp.clip(u_h + mp.u_gamma, 0.0, 1.0)
+    r = moment_arm(theta, mp.lmt_coef)
+    l_rigid = rigid_fibre_length(theta, mp)
+    if variant == "full":
+        args = (theta, e_a, u_h, a_if, mp)
+        F_hi = 1.0 + passive_force(l_rigid, mp.pe_sh, mp.pe_xm)
+        eps_lo = tendon_force_inverse(F_hi + 1e-9, mp.se_sh, mp.eps0_se)
+        l_lo = l_rigid - eps_lo * mp.l_ts / mp.l0
+        # initial guess: tendon stretched by the force at the rigid length (no reflex)
+        a0 = jnp.clip(u_h + e_a, 0.0, 1.0)
+        F_g = a0 * force_length(l_rigid, a0, mp.l_sh, mp.l_oo, mp.l_shft) + passive_force(
+            l_rigid, mp.pe_sh, mp.pe_xm)
+        x0 = l_rigid - tendon_force_inverse(F_g, mp.se_sh, mp.eps0_se) * mp.l_ts / mp.l0
+        l_m = root_scalar(_q_fibre, args, l_lo, l_rigid, x0, _LM_ITERS, "chandrupatla")
+        a, eps_if, u_rf = _activation_static(l_m, e_a, u_h, a_if, mp)
+        eps_t = tendon_strain(l_m, theta, mp)
+        F_norm = tendon_force(eps_t, mp.se_sh, mp.eps0_se)
+        residual = F_norm - a * force_length(l_m, a, mp.l_sh, mp.l_oo, mp.l_shft) - passive_force(
+            l_m, mp.pe_sh, mp.pe_xm)
+    else:
+        l_m = l_rigid
+        a = jnp.clip(u_h + e_a, 0.0, 1.0)
+        eps_if = jnp.zeros_like(theta)
+        u_rf = jnp.zeros_like(theta)
+        eps_t = jnp.zeros_like(theta)
+        F_norm = a * force_length(l_m, a, mp.l_sh, mp.l_oo, mp.l_shft) + passive_force(l_m, mp.pe_sh, mp.pe_xm)
+        residual = jnp.zeros_like(theta)
+        if variant == "no_muscle":
+            F_norm = jnp.zeros_like(F_norm)
+    l_if = (l_m - mp.phi_if * (1.0 + eps_if)) / (1.0 - mp.phi_if)
+    F = mp.F0 * F_norm
+    return dict(l_m=l_m, l_if=l_if, a=a, a_if=a_if, e_n=u_h + u_rf, eps_if=eps_if, u_rf=u_rf,
+                eps_t=eps_t, F_norm=F_norm, F=F, r=r, moment=F * r, residual=residual)

@@ -1,0 +1,290 @@
+"""Forward simulation: one jitted ``lax.scan`` of classical RK4 with a reflex ring buffer.
+
+Numerics (see ``benchmarks/integrator_study.py`` and README "Integrator"):
+
+* Continuous states (θ, ω, e_n, a, l_m, l_if, a_if) advance with fixed-step RK4.
+* The stretch reflex is a delay equation: each step's *average* reflex output
+  (the RK4-weighted mean of its stage values) enters a ring buffer and comes out
+  exactly n_d = τ_d / dt steps later, held over that step (MODEL.md §4/§8).
+  τ_d must be a whole number of steps; ``dt`` that does not divide it is an error.
+* FES temporal recruitment e_at is integrated exactly over the pulses
+  (:func:`wristjax.fes.temporal_step`); the activation dynamics see its exact step
+  average, so results do not depend on how pulses fall on the time grid.
+* Smooth inputs (u_h, direct FES excitation, M_e) are evaluated at RK4 stage times.
+
+Everything is a pure function of (params, inputs): it vmaps over both.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import partial
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from .fes import spatial_recruitment, temporal_step
+from .inputs import Inputs
+from .joint import gravity_moment, passive_moment
+from .model import (
+    VARIANTS,
+    State,
+    channel_to_muscles,
+    check_variant,
+    flexor_extensor_moments,
+    muscle_steady_states,
+    state_rates,
+)
+from .params import Params, validate_params
+from .statics import release_equilibrium
+
+__all__ = ["Trajectory", "simulate", "initial_state", "DEFAULT_DT", "delay_steps"]
+
+DEFAULT_DT = 2e-4  # s; from the integrator study (README)
+_CONT = ("theta", "omega", "e_n", "a", "l_m", "l_if", "a_if")
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Simulation output, sampled every ``save_every`` steps (T samples, t[0] = 0).
+
+    Shapes: (T,) for ``t`` [s], ``theta`` [rad], ``omega`` [rad/s], ``M_muscle``,
+    ``M_mtf``, ``M_mte``, ``M_p``, ``M_g``, ``M_e`` [N·m]; (T, M) per muscle for
+    ``e_n``, ``e_at``, ``e_a`` (FES excitation), ``e_m`` (total excitation), ``a``,
+    ``l_m`` (CE length / l0; rigid length for the simplified model), ``l_if``,
+    ``a_if``, ``eps_t`` (tendon strain), ``eps_if`` (spindle strain), ``u_rf``
+    (reflex output before the delay), ``F`` [N], ``moment`` [N·m] (signed).
+    Batched simulations add leading batch axes.
+    """
+
+    t: Any
+    theta: Any
+    omega: Any
+    e_n: Any
+    e_at: Any
+    e_a: Any
+    e_m: Any
+    a: Any
+    l_m: Any
+    l_if: Any
+    a_if: Any
+    eps_t: Any
+    eps_if: Any
+    u_rf: Any
+    F: Any
+    moment: Any
+    M_muscle: Any
+    M_mtf: Any
+    M_mte: Any
+    M_p: Any
+    M_g: Any
+    M_e: Any
+
+
+Trajectory = jax.tree_util.register_dataclass(
+    Trajectory, data_fields=list(Trajectory.__dataclass_fields__), meta_fields=[])
+
+
+def delay_steps(params: Params, dt: float) -> np.ndarray:
+    """Reflex delay of each muscle in whole steps; ValueError if dt does not divide τ_d."""
+    tau = np.asarray(params.muscles.tau_d, dtype=float)
+    n = np.rint(tau / dt)
+    if np.any(np.abs(n * dt - tau) > 1e-9 * np.maximum(tau, 1.0) + 1e-12) or np.any(n < 1):
+        raise ValueError(
+            f"dt = {dt} s must divide every reflex delay tau_d = {tau.tolist()} s into a whole number (>= 1) "
+            f"of steps (the default 3-muscle delays need dt in {{0.2, 0.1, 0.05}} ms; ECU's 28.3 ms needs 0.1 ms)")
+    return n.astype(np.int32)
+
+
+def _muscle_inputs(params, inputs: Inputs, t):
+    u_h = inputs.u_h(t)
+    e_dir = channel_to_muscles(params, inputs.e_a(t))
+    return u_h, e_dir, inputs.M_e(t)[0]
+
+
+def _fes_spatial(params, inputs, t):
+    """Per-muscle e_as and pulse-train parameters (held over the step) at time t."""
+    pt = inputs.pulses
+    amp = channel_to_muscles(params, pt.amplitude(t))
+    pw = channel_to_muscles(params, pt.pulse_width(t))
+    fr = channel_to_muscles(params, pt.frequency(t))
+    mp = params.muscles
+    e_as = spatial_recruitment(amp, pw, mp.i_rh, mp.p_ch, mp.x_mid, mp.x_slope)
+    return e_as, amp, pw, fr
+
+
+def initial_state(params: Params, inputs: Inputs, *, variant: str = "full", theta0=None):
+    """Initial state: muscles at steady state at θ0 with the inputs at t = 0, ω = 0.
+
+    ``theta0=None`` starts at the release equilibrium of the t = 0 inputs (no
+    transient from a wrong posture).  FES pulse trains start at t = 0 with e_at = 0.
+
+    Returns (State, u_rf_static (M,), theta0, equilibrium status).
+    """
+    u_h, e_dir, M_e = _muscle_inputs(params, inputs, 0.0)
+    M = params.n_muscles
+    dtype = jnp.result_type(params.joint.J)
+    if theta0 is None:
+        th, _, status = release_equilibrium(params, e_dir, u_h, M_e, variant)
+    else:
+        th, status = jnp.asarray(theta0, dtype), jnp.zeros((), jnp.int32)
+    ss = muscle_steady_states(params, th, e_dir, u_h, variant)
+    st = State(theta=th, omega=jnp.zeros((), dtype), e_n=ss["e_n"], a=ss["a"], l_m=ss["l_m"],
+               l_if=ss["l_if"], a_if=ss["a_if"], e_at=jnp.zeros((M,), dtype), phase=jnp.zeros((2,), dtype))
+    return st, ss["u_rf"], th, status
+
+
+_RK4_A = np.array([0.0, 0.5, 0.5, 1.0])  # stage offsets (c_i = a_i for classical RK4)
+_RK4_B = np.array([1.0, 2.0, 2.0, 1.0]) / 6.0
+
+
+def _rk4_step(params, inputs, variant, y, t, dt, e_pulse, u_rf_del):
+    """One classical RK4 step; the four stages run as a ``lax.scan`` so the right-hand
+    side is traced (and compiled) once.  Returns (y_new, step-average reflex output)."""
+
+    def stage(carry, cb):
+        acc, k_prev, u_acc = carry
+        c, b = cb[0], cb[1]
+        yy = {n: y[n] + c * dt * k_prev[n] for n in _CONT}
+        u_h, e_dir, M_e = _muscle_inputs(params, inputs, t + c * dt)
+        k, aux = state_rates(params, yy, u_h, e_dir + e_pulse, M_e, u_rf_del, variant)
+        acc = {n: acc[n] + b * k[n] for n in _CONT}
+        return (acc, k, u_acc + b * aux["u_rf"]), None
+
+    zero = {n: jnp.zeros_like(y[n]) for n in _CONT}
+    cb = jnp.stack([jnp.asarray(_RK4_A, y["theta"].dtype), jnp.asarray(_RK4_B, y["theta"].dtype)], 1)
+    (acc, _, u_avg), _ = lax.scan(stage, (zero, zero, jnp.zeros_like(y["a"])), cb)
+    y_new = {n: y[n] + dt * acc[n] for n in _CONT}
+    return y_new, u_avg
+
+
+def _observe(params, inputs, variant, st: State, t, e_pulse, u_rf_del):
+    y = {n: getattr(st, n) for n in _CONT}
+    u_h, e_dir, M_e = _muscle_inputs(params, inputs, t)
+    e_a = e_dir + e_pulse
+    _, aux = state_rates(params, y, u_h, e_a, M_e, u_rf_del, variant)
+    M_mtf, M_mte = flexor_extensor_moments(params, aux["moment"])
+    l_m = aux["l_fibre"]
+    return Trajectory(t=t, theta=st.theta, omega=st.omega, e_n=st.e_n, e_at=st.e_at, e_a=e_a, e_m=aux["e_m"],
+                      a=st.a, l_m=l_m, l_if=st.l_if, a_if=st.a_if, eps_t=aux["eps_t"], eps_if=aux["eps_if"],
+                      u_rf=aux["u_rf"], F=aux["F"], moment=aux["moment"], M_muscle=aux["M_muscle"], M_mtf=M_mtf,
+                      M_mte=M_mte, M_p=aux["M_p"], M_g=aux["M_g"], M_e=M_e)
+
+
+def _validate_call(params, inputs, duration, dt, variant, save_every, max_frequency):
+    validate_params(params)
+    if not isinstance(inputs, Inputs):
+        raise ValueError("inputs must be built with wristjax.make_inputs(...)")
+    if inputs.u_h.dim != params.n_muscles:
+        raise ValueError(f"inputs.u_h has dimension {inputs.u_h.dim} but params has {params.n_muscles} muscles")
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+    if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
+    if not (isinstance(save_every, int) and save_every >= 1):
+        raise ValueError(f"save_every must be a positive int, got {save_every!r}")
+    if not (isinstance(max_frequency, (int, float)) and max_frequency > 0):
+        raise ValueError(f"max_frequency must be > 0 Hz, got {max_frequency!r}")
+    check_variant(variant)
+    if inputs.pulses is not None and not isinstance(inputs.pulses.frequency.offset, jax.core.Tracer):
+        f_hi = inputs.pulses.frequency.bounds()[1].max()
+        if f_hi > max_frequency:
+            raise ValueError(f"pulses['frequency'] reaches {f_hi} Hz, above max_frequency = {max_frequency} Hz")
+        p_hi = inputs.pulses.pulse_width.bounds()[1].max()
+        if f_hi > 0 and p_hi >= 1.0 / f_hi:
+            raise ValueError("pulses['pulse_width'] must be shorter than the pulse period 1/frequency")
+
+
+def simulate(params: Params, inputs: Inputs, *, duration: float, dt: float = DEFAULT_DT, variant: str = "full",
+             theta0=None, save_every: int = 1, max_frequency: float = 200.0, n_buffer: int | None = None,
+             reduced_stiffness=None) -> Trajectory:
+    """Simulate the wrist under the given inputs.
+
+    Args:
+        params: :class:`~wristjax.params.Params`.
+        inputs: :class:`~wristjax.inputs.Inputs` from :func:`~wristjax.inputs.make_inputs`.
+        duration: simulated time [s]; the number of steps is round(duration / dt).
+        dt: fixed step [s]; must divide every reflex delay τ_d.  Default 0.2 ms.
+        variant: "full", "simplified", "no_muscle", or "reduced" (eqs. (13)-(14): the
+            joint with M_c = k_c θ; needs ``reduced_stiffness`` = k_c [N·m/rad]).
+        theta0: initial angle [rad]; ``None`` = release equilibrium of the t = 0 inputs.
+        save_every: keep every n-th step (T = steps // save_every + 1 samples).
+        max_frequency: static bound on FES pulse frequencies [Hz] (sizes the exact
+            pulse integration).
+        n_buffer: static ring-buffer length (steps); default max τ_d / dt.  Needed
+            only when ``params`` is traced (e.g. under ``vmap`` over parameters).
+        reduced_stiffness: k_c for ``variant="reduced"``.
+
+    Returns:
+        :class:`Trajectory`.  Under ``jax.vmap`` over params and/or inputs, batched.
+    """
+    if variant == "reduced":
+        from .reduced import simulate_reduced  # noqa: PLC0415
+
+        return simulate_reduced(params, inputs, reduced_stiffness, duration=duration, dt=dt, theta0=theta0,
+                                save_every=save_every)
+    _validate_call(params, inputs, duration, dt, variant, save_every, max_frequency)
+    n_steps = int(round(duration / dt))
+    n_save = n_steps // save_every
+    concrete = not any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(params))
+    if concrete:
+        nd = delay_steps(params, dt)
+        n_buf = int(nd.max()) if n_buffer is None else int(n_buffer)
+        if n_buf < nd.max():
+            raise ValueError(f"n_buffer = {n_buf} is shorter than the longest delay ({nd.max()} steps)")
+    elif n_buffer is None:
+        raise ValueError("n_buffer must be given when params are traced (e.g. under vmap over parameters)")
+    else:
+        n_buf = int(n_buffer)
+    n_pulses = int(math.ceil((dt + 0.01) * max_frequency)) + 1 if inputs.pulses is not None else 0
+    return _simulate(params, inputs, theta0, n_save, save_every, float(dt), variant, n_buf, n_pulses)
+
+
+@partial(jax.jit, static_argnums=(3, 4, 5, 6, 7, 8))
+def _simulate(params, inputs, theta0, n_save, save_every, dt, variant, n_buf, n_pulses):
+    M = params.n_muscles
+    st0, u_rf0, _, _ = initial_state(params, inputs, variant=variant, theta0=theta0)
+    dtype = st0.theta.dtype
+    nd = jnp.rint(params.muscles.tau_d / dt).astype(jnp.int32)
+    buf0 = jnp.broadcast_to(u_rf0, (n_buf, M)).astype(dtype)
+    cols = jnp.arange(M)
+    mp = params.muscles
+
+    def one_step(carry, k):
+        st, buf, _ = carry
+        t = k * dt
+        u_del = buf[jnp.mod(k - nd, n_buf), cols]
+        if inputs.pulses is not None:
+            e_as, amp, pw, fr = _fes_spatial(params, inputs, t)
+            ch_idx = np.asarray(mp.channels)
+            phase_m = st.phase[ch_idx]
+            e_at_new, e_at_mean, phase_new_m = temporal_step(
+                st.e_at, phase_m, dt, fr, pw, amp > 0.0, mp.k_ea_rise, mp.T_ea_rise, mp.T_ea_fall, n_pulses)
+            e_pulse = e_as * e_at_mean
+            # channel phase: all muscles of a channel share it; take it from the first muscle of each
+            first = [ch_idx.tolist().index(c) if c in ch_idx else None for c in (0, 1)]
+            phase_new = jnp.stack([phase_new_m[i] if i is not None else st.phase[c] for c, i in enumerate(first)])
+        else:
+            e_at_new, phase_new, e_pulse = st.e_at, st.phase, jnp.zeros((M,), dtype)
+        y = {n: getattr(st, n) for n in _CONT}
+        y_new, u_avg = _rk4_step(params, inputs, variant, y, t, dt, e_pulse, u_del)
+        buf = buf.at[jnp.mod(k, n_buf)].set(u_avg)
+        st_new = State(**y_new, e_at=e_at_new, phase=phase_new)
+        return (st_new, buf, e_pulse), None
+
+    def save_block(carry, i):
+        k0 = i * save_every
+        carry, _ = lax.scan(one_step, carry, k0 + jnp.arange(save_every))
+        st, buf, e_pulse = carry
+        k = k0 + save_every
+        u_del = buf[jnp.mod(k - nd, n_buf), cols]
+        return carry, _observe(params, inputs, variant, st, k * dt, e_pulse, u_del)
+
+    e0 = jnp.zeros((M,), dtype)
+    obs0 = _observe(params, inputs, variant, st0, jnp.zeros((), dtype), e0, u_rf0)
+    _, obs = lax.scan(save_block, (st0, buf0, e0), jnp.arange(n_save))
+    return jax.tree.map(lambda a, b: jnp.concatenate([a[None], b], 0), obs0, obs)
