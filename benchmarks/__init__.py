@@ -1,0 +1,1 @@
+"""wristjax benchmark suite: ``python -m benchmarks [--quick]`` (see benchmarks/README.md)."""
