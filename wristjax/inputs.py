@@ -159,17 +159,19 @@ def as_signal(x, dim: int, name: str) -> Signal:
 class PulseTrain:
     """FES stimulation per channel (2 channels: 0 = flexor, 1 = extensor).
 
-    ``amplitude`` [A], ``pulse_width`` [s], ``frequency`` [Hz]: Signals of dimension 2,
-    held constant over each time step.  Stimulation is off where amplitude <= 0.
+    ``amplitude`` [A], ``pulse_width`` [s], ``frequency`` [Hz], ``on`` (gate, 1 = on,
+    0 = off): Signals of dimension 2, held constant over each time step.  No pulses
+    are delivered where amplitude <= 0 or on < 0.5.
     """
 
     amplitude: Signal
     pulse_width: Signal
     frequency: Signal
+    on: Signal
 
 
 PulseTrain = jax.tree_util.register_dataclass(
-    PulseTrain, data_fields=["amplitude", "pulse_width", "frequency"], meta_fields=[])
+    PulseTrain, data_fields=["amplitude", "pulse_width", "frequency", "on"], meta_fields=[])
 
 
 @dataclass(frozen=True)
@@ -205,7 +207,9 @@ def make_inputs(n_muscles: int, *, u_h=0.0, e_af=0.0, e_ae=0.0, M_e=0.0, pulses:
             (scalar or Signal of dim 1), in [0, 1].
         M_e: external moment [N·m], scalar or Signal of dim 1 (e.g. :func:`sinusoid`).
         pulses: optional dict with keys ``amplitude`` [A], ``pulse_width`` [s] and
-            ``frequency`` [Hz], each a scalar, (2,) (flexor, extensor) or a Signal of dim 2.
+            ``frequency`` [Hz] and optionally ``on`` (gate in {0, 1}, default 1), each a
+            scalar, (2,) (flexor, extensor) or a Signal of dim 2 (e.g. bursts:
+            ``sampled(t, gate, hold=True)``).
 
     Raises:
         ValueError: naming the argument for NaN, out-of-range excitations, negative
@@ -224,10 +228,12 @@ def make_inputs(n_muscles: int, *, u_h=0.0, e_af=0.0, e_ae=0.0, M_e=0.0, pulses:
     _check_range(me, "M_e", -np.inf, np.inf)
     pt = None
     if pulses is not None:
-        if not isinstance(pulses, dict) or set(pulses) - {"amplitude", "pulse_width", "frequency"}:
-            raise ValueError("pulses must be a dict with keys 'amplitude', 'pulse_width', 'frequency'")
+        if not isinstance(pulses, dict) or set(pulses) - {"amplitude", "pulse_width", "frequency", "on"}:
+            raise ValueError("pulses must be a dict with keys 'amplitude', 'pulse_width', 'frequency' (and 'on')")
+        pulses = {"on": 1.0, **pulses}
         sigs = {}
-        for k, lim in (("amplitude", (0.0, 1.0)), ("pulse_width", (0.0, 0.01)), ("frequency", (0.0, 1000.0))):
+        for k, lim in (("amplitude", (0.0, 1.0)), ("pulse_width", (0.0, 0.01)), ("frequency", (0.0, 1000.0)),
+                       ("on", (0.0, 1.0))):
             if k not in pulses:
                 raise ValueError(f"pulses is missing '{k}'")
             sigs[k] = as_signal(pulses[k], 2, f"pulses['{k}']")

@@ -112,9 +112,10 @@ def _fes_spatial(params, inputs, t):
     amp = channel_to_muscles(params, pt.amplitude(t))
     pw = channel_to_muscles(params, pt.pulse_width(t))
     fr = channel_to_muscles(params, pt.frequency(t))
+    on = channel_to_muscles(params, pt.on(t)) >= 0.5
     mp = params.muscles
     e_as = spatial_recruitment(amp, pw, mp.i_rh, mp.p_ch, mp.x_mid, mp.x_slope)
-    return e_as, amp, pw, fr
+    return e_as, (amp > 0.0) & on, pw, fr
 
 
 def initial_state(params: Params, inputs: Inputs, *, variant: str = "full", theta0=None):
@@ -259,11 +260,11 @@ def _simulate(params, inputs, theta0, n_save, save_every, dt, variant, n_buf, n_
         t = k * dt
         u_del = buf[jnp.mod(k - nd, n_buf), cols]
         if inputs.pulses is not None:
-            e_as, amp, pw, fr = _fes_spatial(params, inputs, t)
+            e_as, active, pw, fr = _fes_spatial(params, inputs, t)
             ch_idx = np.asarray(mp.channels)
             phase_m = st.phase[ch_idx]
             e_at_new, e_at_mean, phase_new_m = temporal_step(
-                st.e_at, phase_m, dt, fr, pw, amp > 0.0, mp.k_ea_rise, mp.T_ea_rise, mp.T_ea_fall, n_pulses)
+                st.e_at, phase_m, dt, fr, pw, active, mp.k_ea_rise, mp.T_ea_rise, mp.T_ea_fall, n_pulses)
             e_pulse = e_as * e_at_mean
             # channel phase: all muscles of a channel share it; take it from the first muscle of each
             first = [ch_idx.tolist().index(c) if c in ch_idx else None for c in (0, 1)]
