@@ -2,14 +2,18 @@
 
 Each command lives in its own module under :mod:`wristjax.commands` and exposes
 ``register(subparsers)``; the list below is the whole registry.  The CLI enables
-float64 (``jax_enable_x64``) before any computation: solves need it.
+float64 (``jax_enable_x64``) before any computation (solves need it) and a persistent
+XLA compilation cache in ``~/.cache/wristjax/xla`` (``WRISTJAX_CACHE_DIR``; "off" to
+disable), so only the first run pays for compilation.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+from pathlib import Path
 
 COMMANDS = ("run", "simulate", "sweep", "tremor", "fit")
 
@@ -41,6 +45,11 @@ def main(argv=None) -> int:
 
     if not args.float32:
         jax.config.update("jax_enable_x64", True)
+    cache = os.environ.get("WRISTJAX_CACHE_DIR", str(Path.home() / ".cache" / "wristjax" / "xla"))
+    if cache and cache.lower() != "off":
+        # persistent XLA compilation cache: a second run skips most compilation
+        jax.config.update("jax_compilation_cache_dir", cache)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
     try:
         return int(args.func(args) or 0)
     except ValueError as e:
