@@ -463,6 +463,8 @@ def _check_values(label, name, x):
 # Save / load (TOML, human-editable)
 # --------------------------------------------------------------------------------------
 def _fmt(v) -> str:
+    if isinstance(v, np.ndarray) and v.ndim == 0:
+        v = v.item()
     if isinstance(v, (list, tuple, np.ndarray)):
         return "[" + ", ".join(_fmt(u) for u in np.asarray(v).tolist()) + "]"
     if isinstance(v, str):
