@@ -1,0 +1,66 @@
+"""Shared test configuration: float64 on, default parameter sets, canonical inputs.
+
+Compilation of the full model dominates test time (~10 s per distinct program on a
+quiet 2-core CPU), so the tests share ONE canonical simulation shape wherever they
+can: ``SIM`` (0.2 s at dt = 0.2 ms, every step saved), an explicit ``theta0`` (a
+float, so no release-equilibrium solve is compiled into the program) and inputs
+built by :func:`canonical_inputs` (constant u_h and direct FES excitations, and an
+external moment made of one sinusoid plus a 41-sample zero-order-hold series).
+Any test that calls ``wristjax.simulate(p, canonical_inputs(...), **SIM, theta0=x)``
+with the 3-muscle defaults reuses the same compiled program.
+"""
+
+from __future__ import annotations
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import wristjax as wj  # noqa: E402
+from wristjax.inputs import Signal  # noqa: E402
+
+MUSCLES3 = ("FCR", "ECRL", "ECRB")
+MUSCLES5 = ("FCR", "FCU", "ECRL", "ECRB", "ECU")
+
+SIM = dict(duration=0.2, dt=2e-4, save_every=1)
+N_BUFFER3 = 143  # longest default 3-muscle delay (ECRL/ECRB 28.6 ms) in steps of 0.2 ms
+ME_SAMPLES = 41  # samples of the canonical M_e series (5 ms apart, covers 0.2 s)
+ME_DT = 0.005
+
+
+def me_signal(amp=0.1, freq=5.0, samples=None) -> Signal:
+    """External moment [N·m]: amp sin(2π freq t) + a zero-order-hold series (41 samples, 5 ms)."""
+    s = np.zeros((ME_SAMPLES, 1)) if samples is None else np.asarray(samples, float).reshape(ME_SAMPLES, 1)
+    f = jnp.asarray
+    return Signal(offset=f(np.zeros(1)), amp=f([[float(amp)]]), freq=f([[float(freq)]]), phase=f([[0.0]]),
+                  samples=f(s), t0=f(0.0), dt_s=f(ME_DT), hold=True, extend=True)
+
+
+def canonical_inputs(n_muscles=3, *, e_af=0.2, e_ae=0.2, u_h=0.0, amp=0.1, freq=5.0, samples=None):
+    """Inputs with the canonical pytree structure (see module docstring)."""
+    return wj.make_inputs(n_muscles, u_h=jnp.full((n_muscles,), float(u_h)), e_af=float(e_af), e_ae=float(e_ae),
+                          M_e=me_signal(amp, freq, samples))
+
+
+@pytest.fixture(scope="session")
+def p3():
+    """The default 3-muscle parameter set (FCR, ECRL, ECRB)."""
+    return wj.default_params(MUSCLES3)
+
+
+@pytest.fixture(scope="session")
+def p5():
+    """The 5-muscle parameter set (FCR, FCU, ECRL, ECRB, ECU)."""
+    return wj.default_params(MUSCLES5)
+
+
+@pytest.fixture(scope="session")
+def theta_eq02(p3):
+    """Release equilibrium [rad] of the defaults at e_af = e_ae = 0.2, u_h = 0 (a Python float)."""
+    th, _, status = wj.release_equilibrium(p3, jnp.full(3, 0.2), jnp.zeros(3), 0.0)
+    assert int(status) == 0
+    return float(th)
