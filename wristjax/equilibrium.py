@@ -26,3 +26,525 @@ differentiable with respect to every parameter):
 * ``sharded_equilibrium_map(params, n, *, mesh=None, ...)``: the same map with the grid
   rows split over all devices (``jax.sharding``).
 """
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from functools import partial
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from .geometry import moment_arm_slope
+from .joint import gravity_moment, passive_moment
+from .model import channel_to_muscles, check_variant, muscle_steady_states
+from .params import Params
+from .solvers import root_scalar
+from .statics import AT_EXTENSION_LIMIT, AT_FLEXION_LIMIT, CONVERGED, FAILED, NET_MOMENT, STATUS_NAMES
+
+__all__ = [
+    "Equilibrium",
+    "ZeroTorqueCurve",
+    "solve_equilibrium",
+    "stiffness",
+    "equilibrium_map",
+    "zero_torque_curve",
+    "f0",
+    "k_c_at",
+    "simulate_reduced_at",
+    "compare_full_reduced",
+    "sharded_equilibrium_map",
+    "device_mesh",
+    "STATUS_NAMES",
+    "CONVERGED",
+    "AT_FLEXION_LIMIT",
+    "AT_EXTENSION_LIMIT",
+    "FAILED",
+]
+
+STATIC_VARIANTS = ("full", "simplified", "no_muscle")
+_PER_MUSCLE = ("l_m", "l_if", "a", "eps_if", "u_rf", "eps_t", "F", "moment", "r")
+
+
+# ---------------------------------------------------------------------------------------
+# result types
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Equilibrium:
+    """Static equilibria of a batch of co-activations (MODEL.md §6).
+
+    Batch shape ``B`` = the broadcast shape of ``e_af`` and ``e_ae``.  Fields of shape ``B``:
+    ``e_af``, ``e_ae`` (FES excitations of the two channels), ``theta`` [rad] (the stable
+    equilibrium reached on release from θ = 0; the limit angle when none lies in the range),
+    ``residual`` [N·m] (|net moment| at ``theta``, evaluated after the last solver step),
+    ``converged`` (bool), ``status`` (int: 0 converged, 1 no equilibrium in range, rests at the
+    flexion limit, 2 same at the extension limit, 3 solver failed), ``stable`` (bool,
+    dM_net/dθ < 0 at ``theta``), ``multiple`` (bool: the scan saw more than one stable root in
+    the valid range; the one reached from θ = 0 is returned), ``M_mtf``, ``M_mte`` [N·m]
+    (flexor moment and extensor moment magnitude, eq. (1)), and the low-frequency stiffnesses
+    [N·m/rad], k = -dM/dθ with every internal state re-settled (fibre and spindle lengths in
+    force balance, activation and static reflex at their new values): ``k_mtf`` (flexors),
+    ``k_mte`` (extensors), ``k_c = k_mtf + k_mte`` (muscles), ``k_total`` (k_c + dM_p/dθ -
+    dM_g/dθ: the whole joint) and ``k_naive`` = Σ k_mt,i r_i² (the naive estimate that omits
+    the -F_i dr_i/dθ term).  Per muscle, shape ``B + (M,)``: ``l_m`` (CE length / l0),
+    ``l_if`` (intrafusal CE length / its optimum), ``a`` (activation = e_m), ``eps_if``
+    (spindle strain), ``u_rf`` (static reflex), ``eps_t`` (tendon strain), ``F`` [N],
+    ``moment`` [N·m] (signed, + flexing), ``r`` [m] (signed moment arm).
+
+    The answer is *static* stability: near a spindle threshold a statically stable
+    equilibrium can still oscillate under the delayed reflex (MODEL.md §8); use
+    :func:`wristjax.simulate` for the dynamics.
+    """
+
+    e_af: Any
+    e_ae: Any
+    theta: Any
+    residual: Any
+    converged: Any
+    status: Any
+    stable: Any
+    multiple: Any
+    M_mtf: Any
+    M_mte: Any
+    k_mtf: Any
+    k_mte: Any
+    k_c: Any
+    k_total: Any
+    k_naive: Any
+    l_m: Any
+    l_if: Any
+    a: Any
+    eps_if: Any
+    u_rf: Any
+    eps_t: Any
+    F: Any
+    moment: Any
+    r: Any
+
+    def status_counts(self) -> dict:
+        """Number of points per status name (concrete results only)."""
+        s = np.asarray(self.status).reshape(-1)
+        return {STATUS_NAMES[c]: int(np.sum(s == c)) for c in STATUS_NAMES}
+
+
+Equilibrium = jax.tree_util.register_dataclass(
+    Equilibrium, data_fields=[f.name for f in fields(Equilibrium)], meta_fields=[])
+
+
+@dataclass(frozen=True)
+class ZeroTorqueCurve:
+    """The zero-torque set C0 as a dense polyline, parametrised by normalised arc length.
+
+    All fields have shape ``(n,)`` (batched parameter sets add leading axes):
+    ``u_c0`` ∈ [0, 1] (normalised arc length from the start of C0 to where it leaves the
+    unit square), ``sigma`` (= e_af + e_ae of the line on which the point was solved),
+    ``e_af``, ``e_ae`` (the co-activation f0(u_c0)), ``theta`` (= 0 by construction [rad]),
+    ``residual`` [N·m] (|net moment at θ = 0|), ``k_mtf``, ``k_mte``, ``k_c``, ``k_total``
+    [N·m/rad] (stiffness at θ = 0 with settled muscles), ``stable`` (k_total > 0: θ = 0 is a
+    stable equilibrium), ``valid`` (the point lies on C0: the root was bracketed and
+    converged).  Scalars: ``length`` (arc length of C0 in the (e_af, e_ae) plane) and
+    ``exists`` (C0 intersects the unit square).
+    """
+
+    u_c0: Any
+    sigma: Any
+    e_af: Any
+    e_ae: Any
+    theta: Any
+    residual: Any
+    k_mtf: Any
+    k_mte: Any
+    k_c: Any
+    k_total: Any
+    stable: Any
+    valid: Any
+    length: Any
+    exists: Any
+
+
+ZeroTorqueCurve = jax.tree_util.register_dataclass(
+    ZeroTorqueCurve, data_fields=[f.name for f in fields(ZeroTorqueCurve)], meta_fields=[])
+
+
+# ---------------------------------------------------------------------------------------
+# helpers
+# ---------------------------------------------------------------------------------------
+def _dtype(params):
+    return jnp.result_type(params.joint.theta_max)
+
+
+def _is_concrete(x):
+    return not isinstance(x, jax.core.Tracer)
+
+
+def _check_params(params):
+    if not isinstance(params, Params):
+        raise ValueError(f"params must be a wristjax Params, got {type(params).__name__}")
+
+
+def _u_h_vector(params, u_h):
+    M = params.n_muscles
+    dt = _dtype(params)
+    if u_h is None:
+        return jnp.zeros((M,), dt)
+    u = jnp.asarray(u_h, dt)
+    if u.ndim == 0:
+        u = jnp.full((M,), u)
+    if u.shape != (M,):
+        raise ValueError(f"u_h must be a scalar or have shape ({M},) (one value per muscle), got {u.shape}")
+    if _is_concrete(u) and (np.any(~np.isfinite(np.asarray(u))) or np.any(np.asarray(u) < 0)
+                            or np.any(np.asarray(u) > 1)):
+        raise ValueError(f"u_h must lie in [0, 1], got {np.asarray(u)}")
+    return u
+
+
+def _check_excitation(name, e, dt):
+    e = jnp.asarray(e, dt)
+    if _is_concrete(e):
+        v = np.asarray(e)
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"{name} contains NaN or infinite values")
+        if np.any(v < 0) or np.any(v > 1):
+            raise ValueError(f"{name} must lie in [0, 1] (FES excitation), got values in [{v.min()}, {v.max()}]")
+    return e
+
+
+def _net_terms(params, theta, ss, M_e):
+    jp = params.joint
+    return jnp.sum(ss["moment"], -1) - passive_moment(theta, 0.0, jp) + gravity_moment(theta, jp) + M_e
+
+
+def _ss_and_slope(params, theta, e_a, u_h, M_e, variant):
+    """Steady states at θ and their total θ-derivatives (one jvp), plus net moment and slope."""
+
+    def fn(th):
+        ss = muscle_steady_states(params, th, e_a, u_h, variant)
+        return ss, _net_terms(params, th, ss, M_e)
+
+    (ss, net), (dss, dnet) = jax.jvp(fn, (theta,), (jnp.ones_like(theta),))
+    return ss, dss, net, dnet
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _ift(f, x, args):
+    """x (a root of f(·, args), found without derivatives) made implicitly differentiable."""
+    return x
+
+
+@_ift.defjvp
+def _ift_jvp(f, primals, tangents):
+    x, args = primals
+    targs = tangents[1]
+    _, f_lin = jax.linearize(f, x, args)
+    dfdx = f_lin(jnp.ones_like(x), jax.tree.map(jnp.zeros_like, args))
+    dfda = f_lin(jnp.zeros_like(x), targs)
+    safe = jnp.where(dfdx != 0.0, dfdx, 1.0)
+    return x, jnp.where(dfdx != 0.0, -dfda / safe, 0.0)
+
+
+def _scan_grid(params, n_scan):
+    jp = params.joint
+    u = jnp.linspace(0.0, 1.0, n_scan + 1, dtype=_dtype(params))
+    return jnp.concatenate([jp.theta_min * u[::-1], jp.theta_max * u[1:]])
+
+
+# ---------------------------------------------------------------------------------------
+# the per-point solve: bracket from a scan, safeguarded Newton polish, final evaluation
+# ---------------------------------------------------------------------------------------
+def _finish_point(params, e_a, u_h, M_e, grid, mg, variant, n_scan, n_polish, tol, stiffness_method, fd_step):
+    """One co-activation from its scan values ``mg`` (net moment on ``grid``) to an Equilibrium row."""
+    jp = params.joint
+    f = NET_MOMENT[variant]
+    args = (params, e_a, u_h, M_e)
+    m0 = mg[n_scan]
+    flex = m0 >= 0.0
+    side = jnp.where(flex, mg[n_scan:], mg[n_scan::-1])
+    gside = jnp.where(flex, grid[n_scan:], grid[n_scan::-1])
+    s = jnp.where(flex, 1.0, -1.0)
+    crossed = s * side[1:] < 0.0
+    any_cross = jnp.any(crossed)
+    j = jnp.argmax(crossed)
+    a_, b_ = gside[j], gside[j + 1]
+    fa, fb = side[j], side[j + 1]
+    # increasing-θ orientation: f(lo) >= 0 >= f(hi) for a stable root
+    lo, hi = jnp.minimum(a_, b_), jnp.maximum(a_, b_)
+    x0 = a_ - fa * (b_ - a_) / jnp.where(fb != fa, fb - fa, 1.0)  # regula falsi
+    x0 = jnp.clip(x0, lo, hi)
+    # stable roots anywhere on the scan: f > 0 then f <= 0 with increasing θ
+    n_stable = jnp.sum((mg[:-1] > 0.0) & (mg[1:] <= 0.0))
+    cst = lax.stop_gradient
+
+    def body(_, st):
+        x, lo, hi = st
+        _, _, fx, dfx = _ss_and_slope(cst(params), x, cst(e_a), cst(u_h), cst(M_e), variant)
+        lo = jnp.where(fx >= 0.0, x, lo)
+        hi = jnp.where(fx <= 0.0, x, hi)
+        xn = x - fx / jnp.where(dfx != 0.0, dfx, -1.0)
+        ok = (dfx < 0.0) & (xn > lo) & (xn < hi) & jnp.isfinite(xn)
+        xn = jnp.where(ok, xn, 0.5 * (lo + hi))
+        xn = jnp.where(fx == 0.0, x, xn)
+        return xn, lo, hi
+
+    x, _, _ = lax.fori_loop(0, n_polish, body, (cst(x0), cst(lo), cst(hi)))
+    lim = jnp.where(flex, jp.theta_max, jp.theta_min)
+    at_limit = ~any_cross
+    x = jnp.where(at_limit, lim, x)
+    theta = _ift(f, x, args)
+    theta = jnp.where(at_limit, cst(lim), theta)
+    ss, dss, net, dnet = _ss_and_slope(params, theta, e_a, u_h, M_e, variant)
+    if stiffness_method == "fd":
+        ssp = muscle_steady_states(params, theta + fd_step, e_a, u_h, variant)
+        ssm = muscle_steady_states(params, theta - fd_step, e_a, u_h, variant)
+        dmom = (ssp["moment"] - ssm["moment"]) / (2.0 * fd_step)
+        dF = (ssp["F"] - ssm["F"]) / (2.0 * fd_step)
+        netp = _net_terms(params, theta + fd_step, ssp, M_e)
+        netm = _net_terms(params, theta - fd_step, ssm, M_e)
+        dnet = (netp - netm) / (2.0 * fd_step)
+    else:
+        dmom, dF = dss["moment"], dss["F"]
+    roles = np.array([r == "flexor" for r in params.muscles.roles])
+    k_i = -dmom
+    k_mtf = jnp.sum(jnp.where(roles, k_i, 0.0), -1)
+    k_mte = jnp.sum(jnp.where(roles, 0.0, k_i), -1)
+    k_c = k_mtf + k_mte
+    k_total = -dnet
+    k_naive = jnp.sum(-dF * ss["r"], -1)
+    M_mtf = jnp.sum(jnp.where(roles, ss["moment"], 0.0), -1)
+    M_mte = -jnp.sum(jnp.where(roles, 0.0, ss["moment"]), -1)
+    residual = cst(jnp.abs(net))
+    finite = jnp.isfinite(theta) & jnp.isfinite(residual) & jnp.isfinite(k_total)
+    stable = k_total > 0.0
+    status = jnp.where(at_limit, jnp.where(flex, AT_FLEXION_LIMIT, AT_EXTENSION_LIMIT),
+                       jnp.where((residual <= tol) & stable, CONVERGED, FAILED))
+    status = jnp.where(finite, status, FAILED).astype(jnp.int32)
+    row = dict(theta=theta, residual=residual, converged=status == CONVERGED, status=status, stable=stable,
+               multiple=n_stable > 1, M_mtf=M_mtf, M_mte=M_mte, k_mtf=k_mtf, k_mte=k_mte, k_c=k_c,
+               k_total=k_total, k_naive=k_naive)
+    row.update({k: ss[k] for k in _PER_MUSCLE})
+    return row
+
+
+def _options(variant, stiffness_method, fd_step, n_scan, n_polish, tol):
+    check_variant(variant, STATIC_VARIANTS)
+    if stiffness_method not in ("implicit", "fd"):
+        raise ValueError(f"stiffness_method must be 'implicit' or 'fd', got {stiffness_method!r}")
+    if not (isinstance(fd_step, (int, float)) and fd_step > 0):
+        raise ValueError(f"fd_step must be a positive angle in rad, got {fd_step!r}")
+    if not (isinstance(n_scan, int) and n_scan >= 2):
+        raise ValueError(f"n_scan must be an int >= 2, got {n_scan!r}")
+    if not (isinstance(n_polish, int) and n_polish >= 0):
+        raise ValueError(f"n_polish must be an int >= 0, got {n_polish!r}")
+    if not (isinstance(tol, (int, float)) and tol > 0):
+        raise ValueError(f"tol must be a positive moment in N·m, got {tol!r}")
+    return (variant, stiffness_method, float(fd_step), int(n_scan), int(n_polish), float(tol))
+
+
+@partial(jax.jit, static_argnums=(5,))
+def _solve_points(params, e_af, e_ae, u_h, M_e, opts):
+    """Flat (N,) co-activations: scan each point's net moment, then finish it."""
+    variant, method, fd_step, n_scan, n_polish, tol = opts
+    grid = _scan_grid(params, n_scan)
+    f = NET_MOMENT[variant]
+
+    def one(ef, ee):
+        e_a = channel_to_muscles(params, jnp.stack([ef, ee]))
+        args = (params, e_a, u_h, M_e)
+        mg = jax.vmap(lambda th: f(th, lax.stop_gradient(args)))(grid)
+        row = _finish_point(params, e_a, u_h, M_e, grid, mg, variant, n_scan, n_polish, tol, method, fd_step)
+        return row
+
+    return jax.vmap(one)(e_af, e_ae)
+
+
+def _to_result(rows, e_af, e_ae, shape):
+    rows = {k: v.reshape(shape + v.shape[1:]) for k, v in rows.items()}
+    return Equilibrium(e_af=e_af.reshape(shape), e_ae=e_ae.reshape(shape), **rows)
+
+
+def solve_equilibrium(params, e_af, e_ae, *, u_h=None, M_e=0.0, variant: str = "full",
+                      stiffness_method: str = "implicit", fd_step: float = 1e-4, n_scan: int = 24,
+                      n_polish: int = 3, tol: float = 1e-8) -> Equilibrium:
+    """Stable static equilibria and stiffnesses for a batch of FES co-activations (MODEL.md §6).
+
+    For each co-activation c = (e_af, e_ae) (the FES excitations of the flexor and the
+    extensor channel, standing for e_a at steady state), finds the angle θ* with θ̇ = 0 and
+    every internal state at steady state (:func:`wristjax.muscle.steady_state`) where the net
+    static moment of eq. (1), Σ F_i r_i - M_p + M_g + M_e, vanishes with dM/dθ < 0, as reached
+    when the wrist is released from θ = 0: the net moment is scanned from 0 in the direction it
+    pushes (``n_scan`` cells to each limit) and the first stable crossing is polished with
+    ``n_polish`` safeguarded Newton steps (dM/dθ from implicit differentiation of the nested
+    steady-state solves).  Without a crossing the wrist rests against the limit it is pushed to
+    (status 1 or 2, ``theta`` = that limit).  θ* is differentiable (implicit function theorem).
+
+    Args:
+        params: unbatched :class:`~wristjax.params.Params` (vmap this function for batches).
+        e_af, e_ae: FES excitations in [0, 1], any broadcastable shapes.
+        u_h: descending drive, scalar or (M,) (default 0).
+        M_e: constant external moment [N·m] (default 0).
+        variant: "full" (compliant tendon + spindle reflex), "simplified" or "no_muscle".
+        stiffness_method: "implicit" (exact total derivative through the solves) or "fd" (the
+            paper's perturbation: central difference of the settled moments, step ``fd_step`` [rad]).
+        n_scan, n_polish: scan cells per side and Newton steps (static ints).
+        tol: |net moment| [N·m] below which a root counts as converged.
+
+    Returns:
+        :class:`Equilibrium` with fields of the broadcast shape (per-muscle fields add (M,)).
+
+    Raises:
+        ValueError: excitations outside [0, 1] or non-finite, bad options (naming the argument).
+    """
+    _check_params(params)
+    opts = _options(variant, stiffness_method, fd_step, n_scan, n_polish, tol)
+    dt = _dtype(params)
+    e_af = _check_excitation("e_af", e_af, dt)
+    e_ae = _check_excitation("e_ae", e_ae, dt)
+    e_af, e_ae = jnp.broadcast_arrays(e_af, e_ae)
+    shape = e_af.shape
+    uh = _u_h_vector(params, u_h)
+    rows = _solve_points(params, e_af.reshape(-1), e_ae.reshape(-1), uh, jnp.asarray(M_e, dt), opts)
+    return _to_result(rows, e_af, e_ae, shape)
+
+
+# ---------------------------------------------------------------------------------------
+# stiffness at given angles
+# ---------------------------------------------------------------------------------------
+@partial(jax.jit, static_argnums=(6, 7, 8))
+def _stiffness_points(params, theta, e_af, e_ae, u_h, M_e, variant, method, fd_step):
+    roles = np.array([r == "flexor" for r in params.muscles.roles])
+
+    def one(th, ef, ee):
+        e_a = channel_to_muscles(params, jnp.stack([ef, ee]))
+        ss, dss, net, dnet = _ss_and_slope(params, th, e_a, u_h, M_e, variant)
+        if method == "fd":
+            ssp = muscle_steady_states(params, th + fd_step, e_a, u_h, variant)
+            ssm = muscle_steady_states(params, th - fd_step, e_a, u_h, variant)
+            dmom = (ssp["moment"] - ssm["moment"]) / (2.0 * fd_step)
+            dnet = (_net_terms(params, th + fd_step, ssp, M_e) - _net_terms(params, th - fd_step, ssm, M_e)) / (
+                2.0 * fd_step)
+            dF = (ssp["F"] - ssm["F"]) / (2.0 * fd_step)
+        else:
+            dmom, dF = dss["moment"], dss["F"]
+        k_i = -dmom
+        k_mtf = jnp.sum(jnp.where(roles, k_i, 0.0))
+        k_mte = jnp.sum(jnp.where(roles, 0.0, k_i))
+        return dict(k_i=k_i, k_mtf=k_mtf, k_mte=k_mte, k_c=k_mtf + k_mte, k_total=-dnet,
+                    k_naive=jnp.sum(-dF * ss["r"]), k_geom=jnp.sum(-ss["F"] * jax.vmap(moment_arm_slope)(
+                        jnp.broadcast_to(th, ss["F"].shape), params.muscles.lmt_coef)), net=net)
+
+    return jax.vmap(one)(theta, e_af, e_ae)
+
+
+def stiffness(params, theta, e_af, e_ae, *, u_h=None, M_e=0.0, variant: str = "full",
+              method: str = "implicit", fd_step: float = 1e-4) -> dict:
+    """Low-frequency stiffness at given angles and co-activations, k = -dM/dθ (MODEL.md §6).
+
+    The muscles re-settle at every angle (fibre and spindle lengths in force balance,
+    activation a = e_m with the static reflex), as in the paper's perturbation experiment.
+
+    Args:
+        params: unbatched :class:`~wristjax.params.Params`.
+        theta: wrist angles [rad]; e_af, e_ae: FES excitations in [0, 1] (broadcastable).
+        u_h: descending drive, scalar or (M,); M_e: external moment [N·m] (only in ``net``).
+        variant: "full", "simplified" or "no_muscle".
+        method: "implicit" (exact derivative through the solves) or "fd" (central difference,
+            step ``fd_step`` [rad]).
+
+    Returns:
+        dict of arrays of the broadcast shape: ``k_mtf``, ``k_mte``, ``k_c`` (muscles),
+        ``k_total`` (joint, incl. M_p and gravity), ``k_naive`` = Σ k_mt r², ``k_geom`` =
+        -Σ F dr/dθ (so that k_c = k_naive + k_geom), all [N·m/rad]; ``k_i`` per muscle
+        (shape + (M,)); ``net`` the net static moment [N·m].
+    """
+    _check_params(params)
+    check_variant(variant, STATIC_VARIANTS)
+    if method not in ("implicit", "fd"):
+        raise ValueError(f"method must be 'implicit' or 'fd', got {method!r}")
+    if not (isinstance(fd_step, (int, float)) and fd_step > 0):
+        raise ValueError(f"fd_step must be a positive angle in rad, got {fd_step!r}")
+    dt = _dtype(params)
+    e_af = _check_excitation("e_af", e_af, dt)
+    e_ae = _check_excitation("e_ae", e_ae, dt)
+    theta = jnp.asarray(theta, dt)
+    theta, e_af, e_ae = jnp.broadcast_arrays(theta, e_af, e_ae)
+    shape = theta.shape
+    out = _stiffness_points(params, theta.reshape(-1), e_af.reshape(-1), e_ae.reshape(-1), _u_h_vector(params, u_h),
+                            jnp.asarray(M_e, dt), variant, method, float(fd_step))
+    return {k: v.reshape(shape + v.shape[1:]) for k, v in out.items()}
+
+
+# ---------------------------------------------------------------------------------------
+# the map over the co-activation grid (separable scan)
+# ---------------------------------------------------------------------------------------
+def _muscle_tables(params, levels, grid, u_h, variant):
+    """Per-muscle settled moments on (levels × grid): shape (M, L, G).
+
+    The net moment is separable: muscle i only sees its own channel's excitation, so the
+    scan of the whole n×n grid needs M·n·G steady states instead of n²·M·G.
+    """
+    from .muscle import steady_state  # noqa: PLC0415
+
+    def one_muscle(mp, uh):
+        def at(e, th):
+            return steady_state(th, e, uh, mp, variant)["moment"]
+
+        return jax.vmap(lambda e: jax.vmap(lambda th: at(e, th))(grid))(levels)
+
+    return jax.vmap(one_muscle)(params.muscles, u_h)
+
+
+def _map_rows(params, ef_idx, ee_idx, levels, u_h, M_e, opts):
+    """Equilibrium rows for the points (levels[ef_idx], levels[ee_idx])."""
+    variant, method, fd_step, n_scan, n_polish, tol = opts
+    grid = _scan_grid(params, n_scan)
+    jp = params.joint
+    T = lax.stop_gradient(_muscle_tables(params, levels, grid, u_h, variant))  # (M, L, G)
+    ch = np.asarray(params.muscles.channels)
+    base = -passive_moment(grid, 0.0, jp) + gravity_moment(grid, jp) + M_e
+
+    def one(i, k):
+        idx = jnp.where(jnp.asarray(ch == 0), i, k)  # (M,) level index of each muscle
+        mg = jnp.sum(T[jnp.arange(len(ch)), idx, :], 0) + base
+        e_a = levels[idx]
+        return _finish_point(params, e_a, u_h, M_e, grid, lax.stop_gradient(mg), variant, n_scan, n_polish, tol,
+                             method, fd_step)
+
+    return jax.vmap(one)(ef_idx, ee_idx)
+
+
+@partial(jax.jit, static_argnums=(1, 4))
+def _equilibrium_map(params, n, u_h, M_e, opts):
+    dt = _dtype(params)
+    levels = jnp.linspace(0.0, 1.0, n, dtype=dt)
+    I, K = jnp.meshgrid(jnp.arange(n), jnp.arange(n), indexing="ij")
+    rows = _map_rows(params, I.reshape(-1), K.reshape(-1), levels, u_h, M_e, opts)
+    return _to_result(rows, levels[I], levels[K], (n, n))
+
+
+def equilibrium_map(params, n: int = 101, *, u_h=None, M_e=0.0, variant: str = "full",
+                    stiffness_method: str = "implicit", fd_step: float = 1e-4, n_scan: int = 24,
+                    n_polish: int = 3, tol: float = 1e-8) -> Equilibrium:
+    """Equilibria and stiffnesses on the n×n co-activation grid e_af, e_ae ∈ [0, 1] (paper Figs. 6-7).
+
+    Same answers as :func:`solve_equilibrium` on the grid points (``e_af`` along axis 0,
+    ``e_ae`` along axis 1, both ``linspace(0, 1, n)``), in one compiled call.  The release
+    scan uses the separability of the net moment (each muscle sees one channel), so it costs
+    M·n steady-state curves instead of n²; every point is then polished and evaluated
+    exactly at its own θ*.
+
+    Args:
+        params: unbatched :class:`~wristjax.params.Params` (vmap for parameter batches).
+        n: grid points per axis (static, >= 2; default 101).
+        Other arguments as in :func:`solve_equilibrium`.
+
+    Returns:
+        :class:`Equilibrium` with ``(n, n)`` fields (per-muscle fields ``(n, n, M)``).
+    """
+    _check_params(params)
+    if not (isinstance(n, (int, np.integer)) and n >= 2):
+        raise ValueError(f"n must be an int >= 2 (grid points per axis), got {n!r}")
+    opts = _options(variant, stiffness_method, fd_step, n_scan, n_polish, tol)
+    dt = _dtype(params)
+    return _equilibrium_map(params, int(n), _u_h_vector(params, u_h), jnp.asarray(M_e, dt), opts)
