@@ -22,5 +22,20 @@ from .params import (
 )
 from .simulate import DEFAULT_DT, Trajectory, simulate
 from .statics import STATUS_NAMES, release_equilibrium
+from .tremor import (  # tremor suppression study (issue 4)
+    AttenuationMap,
+    Fig5Result,
+    TremorMetrics,
+    attenuation_map,
+    attenuation_ratio,
+    dominant_frequency,
+    fes_tremor_pulses,
+    fig5_comparison,
+    harmonic_fit,
+    mechanism_study,
+    random_tremor,
+    sinusoidal_tremor,
+    tremor_metrics,
+)
 
 __version__ = "0.1.0"

@@ -1,0 +1,337 @@
+"""``wristjax tremor``: the tremor-suppression study (paper §III-A, Fig. 5) into ``--out``.
+
+It writes, from a TOML study file (``--config sweeps/tremor.toml``; built-in defaults
+without it):
+
+* ``fig5/``: the three variants (and the reduced model) under the same drive and FES:
+  ``trajectory_<variant>.npz/.csv``, ``metrics.csv``, ``metrics.json`` and
+  ``theta.png`` (black no muscle / red full / green simplified, as in the paper);
+* ``maps/``: attenuation over u_c0 (along the zero-torque curve) × tremor frequency
+  for each variant: ``attenuation_map.npz``, ``attenuation_map.csv`` (long format),
+  ``attenuation_vs_u_c0.png``, ``attenuation_vs_frequency.png``;
+* ``mechanisms/``: the one-at-a-time switches of :func:`wristjax.tremor.mechanism_study`
+  (``mechanisms.csv``);
+* ``fes_tremor/``: the Fig. 3 protocol (extensor bursts at the tremor frequency,
+  without and with co-contraction): ``fes_tremor.npz/.csv``, ``omega.png``;
+* ``summary.txt``: the findings in words and numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import tomllib
+from pathlib import Path
+
+from ._common import add_params_options, load_params_from_args, progress
+
+DEFAULT_CONFIG = {
+    "drive": {"amplitude": 0.2, "frequency": 5.0},
+    "fig5": {"enabled": True, "e_af": 0.2, "duration": 2.5, "t_transient": 1.0, "save_every": 5,
+             "variants": ["no_muscle", "full", "simplified", "reduced"]},
+    "maps": {"enabled": True, "u_c0": {"start": 0.0, "stop": 1.0, "num": 11},
+             "frequencies": {"start": 3.0, "stop": 12.0, "num": 10}, "duration": 2.0,
+             "t_transient": 1.0, "save_every": 10, "variants": ["full", "simplified", "reduced"],
+             "batch_size": 0},
+    "mechanisms": {"enabled": True, "e_af": 0.2, "duration": 2.0, "t_transient": 1.0, "save_every": 10},
+    "fes_tremor": {"enabled": True, "burst_amplitude": 0.025, "pulse_width": 250e-6, "pulse_frequency": 40.0,
+                   "duty": 0.5, "e_af": 0.2, "duration": 2.5, "t_transient": 1.0, "save_every": 5},
+}
+
+QUICK = {
+    "fig5": {"duration": 1.5, "t_transient": 0.7},
+    "maps": {"u_c0": {"start": 0.0, "stop": 1.0, "num": 3}, "frequencies": {"start": 4.0, "stop": 10.0, "num": 3},
+             "duration": 1.2, "t_transient": 0.6},
+    "mechanisms": {"enabled": False},
+    "fes_tremor": {"enabled": False},
+}
+
+
+def load_config(path=None, quick: bool = False) -> dict:
+    """Study configuration: defaults, overlaid by the TOML file, then by ``quick``.
+
+    Raises:
+        ValueError: unknown section or key (named), or a value of the wrong type.
+    """
+    cfg = {k: dict(v) for k, v in DEFAULT_CONFIG.items()}
+    if path is not None:
+        path = Path(path)
+        if not path.exists():
+            raise ValueError(f"--config: file {path} does not exist")
+        try:
+            user = tomllib.loads(path.read_text())
+        except tomllib.TOMLDecodeError as e:
+            raise ValueError(f"--config: {path} is not valid TOML: {e}") from None
+        user.pop("study", None)  # free-form description
+        for sec, vals in user.items():
+            if sec not in cfg:
+                raise ValueError(f"{path}: unknown section [{sec}]; known: {sorted(cfg)}")
+            if not isinstance(vals, dict):
+                raise ValueError(f"{path}: [{sec}] must be a table")
+            for k, v in vals.items():
+                if k not in cfg[sec]:
+                    raise ValueError(f"{path}: unknown key {sec}.{k}; known: {sorted(cfg[sec])}")
+                ref = cfg[sec][k]
+                grid = isinstance(ref, dict)
+                if (isinstance(ref, bool) != isinstance(v, bool)) or (
+                        isinstance(ref, (int, float)) and not isinstance(v, (int, float))) or (
+                        isinstance(ref, list) and not isinstance(v, list)) or (
+                        grid and not isinstance(v, (dict, list))):
+                    raise ValueError(f"{path}: {sec}.{k} has the wrong type ({type(v).__name__}, expected "
+                                     f"{type(ref).__name__})")
+                cfg[sec][k] = v
+    if quick:
+        for sec, vals in QUICK.items():
+            cfg[sec].update(vals)
+    return cfg
+
+
+def _grid(spec, name):
+    """A grid from ``{start, stop, num}`` (inclusive linspace) or an explicit list of values."""
+    import numpy as np  # noqa: PLC0415
+
+    if isinstance(spec, dict):
+        if set(spec) != {"start", "stop", "num"} or not isinstance(spec["num"], int) or spec["num"] < 1:
+            raise ValueError(f"{name} must be {{start = ..., stop = ..., num = <int >= 1>}} or a list of values")
+        return np.linspace(float(spec["start"]), float(spec["stop"]), spec["num"])
+    arr = np.asarray(spec, float)
+    if arr.ndim != 1 or arr.size == 0:
+        raise ValueError(f"{name} must be {{start, stop, num}} or a non-empty list of values")
+    return arr
+
+
+def register(sub) -> None:
+    p = sub.add_parser("tremor", help="tremor suppression by co-contraction: Fig. 5, attenuation maps, mechanisms",
+                       description=__doc__.split("\n\n")[0] + " See sweeps/tremor.toml for the options.")
+    add_params_options(p)
+    p.add_argument("--config", type=Path, default=None,
+                   help="study file (TOML; e.g. sweeps/tremor.toml); default: built-in defaults")
+    p.add_argument("--quick", action="store_true", help="small grids and short runs (a smoke test)")
+    p.add_argument("--out", type=Path, default=Path("results/tremor"), help="output folder (default: %(default)s)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    params = load_params_from_args(args)
+    cfg = load_config(args.config, args.quick)
+    lines = run_study(params, Path(args.out), cfg)
+    print("\n".join(lines))
+    return 0
+
+
+def run_study(params, out: Path, cfg: dict) -> list[str]:
+    """Run every enabled part of the study; returns the summary lines (also in summary.txt)."""
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import jax  # noqa: PLC0415
+    import numpy as np  # noqa: PLC0415
+
+    from wristjax import tremor as T  # noqa: PLC0415
+    from wristjax.io import write_json  # noqa: PLC0415
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    A, f = float(cfg["drive"]["amplitude"]), float(cfg["drive"]["frequency"])
+    lines: list[str] = []
+    t0 = time.time()
+    progress("tremor: zero-torque curve and k_c along it ...")
+    curve = T.co_contraction_curve(params)
+    lines.append(f"zero-torque curve from {curve['source']}: k_c along C0 in [{curve['k_c'].min():.3f}, "
+                 f"{curve['k_c'].max():.3f}] N·m/rad")
+    if cfg["fig5"]["enabled"]:
+        lines += _fig5(params, out / "fig5", cfg, A, f, T, np, write_json)
+    if cfg["maps"]["enabled"]:
+        lines += _maps(params, out / "maps", cfg, A, curve, T, np)
+    if cfg["mechanisms"]["enabled"]:
+        lines += _mechanisms(params, out / "mechanisms", cfg, A, f, T, np)
+    if cfg["fes_tremor"]["enabled"]:
+        lines += _fes(params, out / "fes_tremor", cfg, f, T, np, jax)
+    lines.append(f"tremor study written to {out}/ in {time.time() - t0:.0f} s")
+    (out / "summary.txt").write_text("\n".join(lines) + "\n")
+    return lines
+
+
+def _fig5(params, out, cfg, A, f, T, np, write_json):
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    from wristjax.io import save_figure, trajectory_arrays, write_csv, write_npz  # noqa: PLC0415
+
+    c = cfg["fig5"]
+    progress(f"tremor: Fig. 5 comparison ({', '.join(c['variants'])}) ...")
+    r = T.fig5_comparison(params, e_af=float(c["e_af"]), amplitude=A, frequency=f, variants=tuple(c["variants"]),
+                          duration=float(c["duration"]), t_transient=float(c["t_transient"]),
+                          save_every=int(c["save_every"]))
+    out.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    for v, tr in r.trajectories.items():
+        arr = trajectory_arrays(tr, params.names)
+        write_npz(out / f"trajectory_{v}.npz", muscles=list(params.names), **arr)
+        write_csv(out / f"trajectory_{v}.csv", arr, header_comment=(
+            f"wristjax tremor fig5, variant {v}; e_af={r.e_af:.6g}, e_ae={r.e_ae:.6g}; tremor {A} N·m at {f} Hz; "
+            "SI units (s, rad, rad/s, N, N·m)"))
+        ax.plot(arr["t"], np.degrees(arr["theta"]), T.FIG5_COLORS.get(v), lw=1,
+                ls="--" if v == "reduced" else "-", label=v.replace("_", " "))
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("θ [deg] (+ flexion)")
+    ax.set_title(f"Fig. 5: tremor {A} N·m at {f} Hz, e_af = {r.e_af:.3f}, e_ae = {r.e_ae:.3f} (zero-torque curve)")
+    ax.legend(loc="upper right", fontsize=8)
+    save_figure(fig, out / "theta.png")
+    cols = {"variant_index": [], "theta_amplitude": [], "omega_amplitude": [], "theta_phase": [], "omega_phase": [],
+            "theta_rms": [], "omega_rms": [], "theta_mean": [], "dominant_frequency": [], "attenuation": []}
+    js = {"e_af": r.e_af, "e_ae": r.e_ae, "drive": r.drive, "k_c": r.k_c, "theta_eq": r.theta_eq,
+          "t_transient": r.t_transient, "variants": {}}
+    for i, (v, m) in enumerate(r.metrics.items()):
+        cols["variant_index"].append(i)
+        for k in m._fields:
+            cols[k].append(float(getattr(m, k)))
+        cols["attenuation"].append(r.attenuation[v])
+        js["variants"][v] = {**{k: float(getattr(m, k)) for k in m._fields}, "attenuation": r.attenuation[v]}
+    write_csv(out / "metrics.csv", cols, header_comment="variants: " + ", ".join(
+        f"{i}={v}" for i, v in enumerate(r.metrics)) + "; amplitudes rad, rad/s; phases rad vs the drive; Hz")
+    write_json(out / "metrics.json", js)
+    lines = ["Fig. 5 comparison: " + ln for ln in r.summary_lines()]
+    a = {v: float(m.theta_amplitude) for v, m in r.metrics.items()}
+    if {"no_muscle", "full", "simplified"} <= set(a):
+        fa = a["no_muscle"] > max(a["full"], a["simplified"])
+        fb = a["simplified"] > a["full"]
+        lines.append(f"  finding (a) no-muscle response largest: {'HOLDS' if fa else 'DOES NOT HOLD'}")
+        lines.append(f"  finding (b) simplified attenuates less than full: {'HOLDS' if fb else 'DOES NOT HOLD'} "
+                     f"(full {np.degrees(a['full']):.3f} deg vs simplified {np.degrees(a['simplified']):.3f} deg)")
+    return lines
+
+
+def _maps(params, out, cfg, A, curve, T, np):
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    from wristjax.io import save_figure, write_csv, write_npz  # noqa: PLC0415
+
+    c = cfg["maps"]
+    u = _grid(c["u_c0"], "maps.u_c0")
+    fr = _grid(c["frequencies"], "maps.frequencies")
+    bs = int(c["batch_size"]) or None
+    progress(f"tremor: attenuation maps {len(u)} u_c0 x {len(fr)} frequencies x {len(c['variants'])} variants "
+             f"({len(u) * len(fr) * len(c['variants']) + len(fr)} simulations) ...")
+    t0 = time.time()
+    m = T.attenuation_map(params, u_c0=u, frequencies=fr, amplitude=A, variants=tuple(c["variants"]),
+                          duration=float(c["duration"]), t_transient=float(c["t_transient"]),
+                          save_every=int(c["save_every"]), batch_size=bs, curve=curve)
+    dt_run = time.time() - t0
+    out.mkdir(parents=True, exist_ok=True)
+    arrays = dict(u_c0=m.u_c0, frequency=m.frequency, amplitude=m.amplitude, e_af=m.e_af, e_ae=m.e_ae, k_c=m.k_c,
+                  reference_theta_amplitude=m.reference.theta_amplitude,
+                  reference_omega_amplitude=m.reference.omega_amplitude, variants=np.asarray(list(m.metrics)))
+    for v, mm in m.metrics.items():
+        for k in mm._fields:
+            arrays[f"{v}_{k}"] = getattr(mm, k)
+        arrays[f"{v}_attenuation"] = m.attenuation[v]
+        arrays[f"{v}_ok"] = m.ok[v]
+        arrays[f"{v}_status"] = m.status[v]
+    write_npz(out / "attenuation_map.npz", **arrays)
+    write_csv(out / "attenuation_map.csv", m.to_columns(), header_comment=(
+        "variants: " + ", ".join(f"{i}={v}" for i, v in enumerate(m.metrics))
+        + f"; tremor amplitude {A} N·m; attenuation = theta amplitude / no-muscle theta amplitude; "
+        "amplitudes rad and rad/s; k_c N·m/rad; zero-torque curve: " + m.curve_source))
+    # figures
+    fig, ax = plt.subplots(figsize=(6, 4))
+    picks = sorted({0, len(fr) // 2, len(fr) - 1})
+    styles = {"full": "r", "simplified": "g", "reduced": "b"}
+    for v in m.metrics:
+        for j, ls in zip(picks, ("-", "--", ":")):
+            ax.plot(m.u_c0, m.attenuation[v][:, j], styles.get(v, "k"), ls=ls, marker=".",
+                    label=f"{v}, {fr[j]:.1f} Hz")
+    ax.set_xlabel("co-contraction level u_c0 (along the zero-torque curve)")
+    ax.set_ylabel("attenuation ratio θ / θ(no muscle)")
+    ax.set_ylim(bottom=0)
+    ax.legend(fontsize=7)
+    save_figure(fig, out / "attenuation_vs_u_c0.png")
+    fig, ax = plt.subplots(figsize=(6, 4))
+    picks = sorted({0, len(u) // 2, len(u) - 1})
+    for v in m.metrics:
+        for i, ls in zip(picks, ("-", "--", ":")):
+            ax.plot(m.frequency, m.attenuation[v][i], styles.get(v, "k"), ls=ls, marker=".",
+                    label=f"{v}, u_c0 = {u[i]:.2f}")
+    ax.set_xlabel("tremor frequency [Hz]")
+    ax.set_ylabel("attenuation ratio θ / θ(no muscle)")
+    ax.set_ylim(bottom=0)
+    ax.legend(fontsize=7)
+    save_figure(fig, out / "attenuation_vs_frequency.png")
+    n_sim = len(u) * len(fr) * len(m.metrics) + len(fr)
+    lines = [f"attenuation maps: {n_sim} simulations in {dt_run:.0f} s (incl. compilation); grid u_c0 "
+             f"{u.min():.2f}..{u.max():.2f} ({len(u)}), f {fr.min():.1f}..{fr.max():.1f} Hz ({len(fr)})"]
+    for v in m.metrics:
+        att = np.where(m.ok[v], m.attenuation[v], np.nan)
+        lines.append(f"  {v:>10s}: attenuation ratio range [{np.nanmin(att):.3f}, {np.nanmax(att):.3f}], "
+                     f"{int(m.ok[v].sum())}/{m.ok[v].size} points ok")
+    if "full" in m.metrics and "reduced" in m.metrics:
+        rel = np.abs(m.attenuation["reduced"] - m.attenuation["full"]) / m.attenuation["full"]
+        lines.append(f"  reduced vs full: relative attenuation difference median {np.nanmedian(rel):.2f}, "
+                     f"max {np.nanmax(rel):.2f} (reduced has no muscle damping, no reflex dynamics)")
+    return lines
+
+
+def _mechanisms(params, out, cfg, A, f, T, np):
+    from wristjax.io import write_csv  # noqa: PLC0415
+
+    c = cfg["mechanisms"]
+    progress(f"tremor: mechanism study ({len(T.DEFAULT_MECHANISMS)} cases x 3 variants) ...")
+    r = T.mechanism_study(params, e_af=float(c["e_af"]), amplitude=A, frequency=f, duration=float(c["duration"]),
+                          t_transient=float(c["t_transient"]), save_every=int(c["save_every"]))
+    out.mkdir(parents=True, exist_ok=True)
+    cols = {k: np.asarray(v, float) for k, v in r.items() if k != "label"}
+    cols = {"case": np.arange(len(r["label"])), **cols}
+    write_csv(out / "mechanisms.csv", cols, header_comment="cases: " + "; ".join(
+        f"{i}={lab}" for i, lab in enumerate(r["label"])) + "; amplitudes rad; k_c N·m/rad; phases rad")
+    lines = [f"mechanism study (tremor {A} N·m; amplitudes in deg; ratio = full / simplified amplitude):"]
+    for i, lab in enumerate(r["label"]):
+        ratio = r["amp_full"][i] / r["amp_simplified"][i]
+        lines.append(f"  {lab:<36s} f={r['frequency'][i]:4.1f} Hz e_af={r['e_af'][i]:.2f} e_ae={r['e_ae'][i]:.3f}: "
+                     f"none {np.degrees(r['amp_no_muscle'][i]):.3f}, full {np.degrees(r['amp_full'][i]):.3f}, "
+                     f"simplified {np.degrees(r['amp_simplified'][i]):.3f}, full/simplified {ratio:.2f}, "
+                     f"k_c full {r['k_c_full'][i]:.3f} / simplified {r['k_c_simplified'][i]:.3f}"
+                     + ("" if r["ok"][i] else "  [NOT OK]"))
+    return lines
+
+
+def _fes(params, out, cfg, f, T, np, jax):
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    import wristjax as wj  # noqa: PLC0415
+    from wristjax.io import save_figure, write_csv, write_npz  # noqa: PLC0415
+
+    c = cfg["fes_tremor"]
+    progress("tremor: FES-induced tremor (Fig. 3 protocol), without and with co-contraction ...")
+    dur = float(c["duration"])
+    pulses = T.fes_tremor_pulses(f, duration=dur + 0.1, burst_amplitude=float(c["burst_amplitude"]),
+                                 pulse_width=float(c["pulse_width"]), pulse_frequency=float(c["pulse_frequency"]),
+                                 duty=float(c["duty"]))
+    e_af = float(c["e_af"])
+    e_ae = float(T.zero_torque_point(params, e_af)[0])
+    res = {}
+    for label, (a, b) in (("bursts only", (0.0, 0.0)), ("bursts + co-contraction", (e_af, e_ae))):
+        inp = wj.make_inputs(params.n_muscles, e_af=a, e_ae=b, pulses=pulses)
+        tr = wj.simulate(params, inp, duration=dur, variant="full", save_every=int(c["save_every"]))
+        met = jax.tree.map(np.asarray, T.tremor_metrics(tr.t, tr.theta, tr.omega, f,
+                                                         t_start=float(c["t_transient"])))
+        res[label] = (tr, met)
+    out.mkdir(parents=True, exist_ok=True)
+    (tr0, m0), (tr1, m1) = res["bursts only"], res["bursts + co-contraction"]
+    cols = dict(t=np.asarray(tr0.t), omega_bursts=np.asarray(tr0.omega), theta_bursts=np.asarray(tr0.theta),
+                omega_cocontraction=np.asarray(tr1.omega), theta_cocontraction=np.asarray(tr1.theta))
+    write_npz(out / "fes_tremor.npz", **cols, e_af=e_af, e_ae=e_ae)
+    write_csv(out / "fes_tremor.csv", cols, header_comment=(
+        f"Fig. 3 protocol: extensor FES bursts {c['burst_amplitude']} A at {f} Hz (duty {c['duty']}), "
+        f"co-contraction e_af={e_af:.4g}, e_ae={e_ae:.4g}; s, rad/s, rad"))
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    ax.plot(cols["t"], cols["omega_bursts"], "k", lw=1, label="extensor bursts")
+    ax.plot(cols["t"], cols["omega_cocontraction"], "r", lw=1, label="bursts + FCR/ECR co-contraction")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("angular rate ω [rad/s]")
+    ax.set_title(f"FES-induced tremor at {f} Hz (Fig. 3 protocol), full model")
+    ax.legend(fontsize=8)
+    save_figure(fig, out / "omega.png")
+    ratio = float(m1.omega_amplitude / m0.omega_amplitude)
+    return [f"FES-induced tremor (Fig. 3 protocol, {c['burst_amplitude']} A bursts at {f} Hz on the extensors): "
+            f"ω amplitude {float(m0.omega_amplitude):.3f} rad/s without, {float(m1.omega_amplitude):.3f} rad/s "
+            f"with co-contraction (e_af={e_af:.2f}, e_ae={e_ae:.3f}): ratio {ratio:.3f}; dominant frequency "
+            f"{float(m0.dominant_frequency):.2f} Hz / {float(m1.dominant_frequency):.2f} Hz"]
