@@ -1,0 +1,298 @@
+"""Peer benchmark: the same equilibrium + stiffness map task in OpenSim 4.6 (issue 7, item 4).
+
+Built here through OpenSim's Python API: a one-degree-of-freedom wrist (a PinJoint
+between ground = forearm and the hand, coordinate ``flexion``, + = flexion, range
+±1.22 rad, no gravity: the default neutral forearm has M_g = 0) with FCR, ECRL and
+ECRB as ``Millard2012EquilibriumMuscle`` with wristjax's default F0, l0 and l_ts
+(pennation 0, compliant tendon, the tendon curve's strain at F0 set to wristjax's
+eps0_se, every other curve at Millard's defaults), and the same two-sided passive
+joint moment M_p as an ``ExpressionBasedCoordinateForce``.
+
+Each muscle path is two points (origin on the forearm, insertion on the hand).  They
+are placed so that L_MT(0) and the moment arm at θ = 0 equal the default geometry
+exactly (r(0) = -dL_MT/dθ(0) of the MoBL polynomial), and the remaining freedom is
+used to follow the polynomial's L_MT(θ) over the valid range in least squares (a
+straight two-point path cannot follow it exactly: the figure reports the moment-arm
+mismatch).
+
+Task, as wristjax's map: for each co-activation (e_af -> FCR, e_ae -> ECRL and ECRB;
+activation = excitation, activation dynamics ignored, Millard's minimum activation
+0.01 applies), the equilibrium angle reached on release from θ = 0 (march from 0 in
+the direction the net moment pushes, brentq on the first sign change; the net moment
+calls ``equilibrateMuscles`` at every evaluation) and the muscle stiffness k_c by a
+central finite difference (h = 1e-3 rad) of Σ F_t r with re-equilibrated muscles.
+No reflex in OpenSim (its muscles have no spindles), so the wristjax map used for the
+side-by-side figure is computed with k_rfs = 0 as well; the per-point timing compares
+against the full wristjax map (reflex included), the harder of the two.
+
+Skips with a clear message when ``import opensim`` fails (``pip install -e .[peers]``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def _fit_path(coef, e_guess=0.03):
+    """Two path points (origin in ground, insertion in the hand frame) for one muscle.
+
+    Origin O = (x_o, -D, 0), insertion P = (x_p, y_p, 0) rotated by θ about z.  L(0) and
+    dL/dθ(0) match the polynomial exactly (two equality constraints solved inside the
+    residual), the rest by least squares over θ ∈ [-1.22, 1.22].
+    """
+    from scipy.optimize import least_squares
+
+    c = np.asarray(coef, float)
+    th = np.linspace(-1.22, 1.22, 61)
+    L_poly = np.polyval(c[::-1], th)
+    L0, dL0 = c[0], c[1]
+
+    def points(z):
+        x_p, y_p, a = z
+        x_o = x_p + L0 * math.sin(a)
+        D = L0 * math.cos(a) - y_p
+        return x_o, D, x_p, y_p
+
+    def L_of(z, t):
+        x_o, D, x_p, y_p = points(z)
+        xr = x_p * np.cos(t) - y_p * np.sin(t)
+        yr = x_p * np.sin(t) + y_p * np.cos(t)
+        return np.hypot(x_o - xr, -D - yr)
+
+    def res(z):
+        h = 1e-6
+        dL = (L_of(z, h) - L_of(z, -h)) / (2 * h)
+        return np.concatenate([(L_of(z, th) - L_poly) * 1.0, [1e3 * (dL - dL0)]])
+
+    best = None
+    for y0 in (0.01, 0.02, 0.04):
+        z0 = np.array([dL0, y0, 0.0])  # a line parallel to the forearm at x = dL/dθ(0)
+        sol = least_squares(res, z0, x_scale=[0.01, 0.01, 0.1])
+        if best is None or sol.cost < best.cost:
+            best = sol
+    x_o, D, x_p, y_p = points(best.x)
+    return dict(origin=(x_o, -D, 0.0), insertion=(x_p, y_p, 0.0),
+                L=lambda t: L_of(best.x, t), rms_L=float(np.sqrt(np.mean((L_of(best.x, th) - L_poly) ** 2))))
+
+
+class OpenSimWrist:
+    """The OpenSim 1-DOF wrist (see module docstring)."""
+
+    def __init__(self, P):
+        import opensim as osim
+
+        self.osim = osim
+        self.P = P
+        j = P["joint"]
+        model = osim.Model()
+        model.setName("wrist_1dof")
+        model.setGravity(osim.Vec3(0, 0, 0))
+        hand = osim.Body("hand", j["m_h"], osim.Vec3(j["d_h"], 0, 0), osim.Inertia(j["J"], j["J"], j["J"]))
+        model.addBody(hand)
+        joint = osim.PinJoint("wrist", model.getGround(), osim.Vec3(0), osim.Vec3(0), hand, osim.Vec3(0),
+                              osim.Vec3(0))
+        coord = joint.updCoordinate()
+        coord.setName("flexion")
+        coord.setRangeMin(j["theta_min"])
+        coord.setRangeMax(j["theta_max"])
+        model.addJoint(joint)
+        self.paths = []
+        self.muscles = []
+        for m in P["muscles"]:
+            path = _fit_path(m["coef"])
+            mus = osim.Millard2012EquilibriumMuscle(m["name"], m["F0"], m["l0"], m["l_ts"], 0.0)
+            mus.addNewPathPoint(m["name"] + "_origin", model.getGround(), osim.Vec3(*path["origin"]))
+            mus.addNewPathPoint(m["name"] + "_insertion", hand, osim.Vec3(*path["insertion"]))
+            mus.set_ignore_activation_dynamics(True)
+            mus.set_ignore_tendon_compliance(False)
+            tfl = mus.upd_TendonForceLengthCurve()
+            tfl.set_strain_at_one_norm_force(m["eps0_se"])
+            model.addForce(mus)
+            self.paths.append(path)
+            self.muscles.append(mus)
+        expr = (f"-({j['k_p']}*q + {j['b_p']}*qdot + {j['k_pg_f']}*(exp({j['k_pe_f']}*q) - 1)"
+                f" - {j['k_pg_e']}*(exp(-{j['k_pe_e']}*q) - 1))")
+        passive = osim.ExpressionBasedCoordinateForce("flexion", expr)
+        passive.setName("passive_joint")
+        model.addForce(passive)
+        self.passive = passive
+        self.model = model
+        self.state = model.initSystem()
+        self.coord = model.getCoordinateSet().get("flexion")
+        self.n_evals = 0
+
+    def muscle_moments(self, theta, e_af, e_ae):
+        """Per-muscle F_t r [N·m] at θ with equilibrated fibres (θ̇ = 0)."""
+        s = self.state
+        self.coord.setValue(s, float(theta))
+        self.coord.setSpeedValue(s, 0.0)
+        for m, mus in zip(self.P["muscles"], self.muscles):
+            mus.setActivation(s, float(e_af if m["channel"] == 0 else e_ae))
+        self.model.equilibrateMuscles(s)
+        self.model.realizeDynamics(s)
+        self.n_evals += 1
+        return [mus.getTendonForce(s) * mus.computeMomentArm(s, self.coord) for mus in self.muscles]
+
+    def net_moment(self, theta, e_af, e_ae):
+        """Σ F_t r + the passive coordinate force [N·m]."""
+        mm = self.muscle_moments(theta, e_af, e_ae)
+        return sum(mm) + self.passive.getForceMagnitude(self.state)
+
+    def moment_arms(self, thetas):
+        out = []
+        for t in thetas:
+            self.coord.setValue(self.state, float(t))
+            self.model.realizePosition(self.state)
+            out.append([mus.computeMomentArm(self.state, self.coord) for mus in self.muscles])
+        return np.asarray(out)
+
+    def equilibrium(self, e_af, e_ae, step=0.05):
+        """(θ*, status) on release from θ = 0, as :func:`benchmarks.reference_numpy.equilibrium_np`."""
+        from scipy.optimize import brentq
+
+        j = self.P["joint"]
+
+        def f(t):
+            return self.net_moment(t, e_af, e_ae)
+
+        m0 = f(0.0)
+        s = 1.0 if m0 >= 0 else -1.0
+        lim = j["theta_max"] if s > 0 else j["theta_min"]
+        n = int(math.ceil(abs(lim) / step))
+        prev = 0.0
+        for k in range(1, n + 1):
+            t = lim if k == n else s * k * step
+            if s * f(t) < 0:
+                return brentq(f, min(prev, t), max(prev, t), xtol=1e-10), "converged"
+            prev = t
+        return lim, ("at_flexion_limit" if s > 0 else "at_extension_limit")
+
+    def k_c(self, theta, e_af, e_ae, h=1e-3):
+        """Muscle stiffness -dΣ F r/dθ [N·m/rad] by central differences (muscles re-equilibrated)."""
+        return -(sum(self.muscle_moments(theta + h, e_af, e_ae)) - sum(self.muscle_moments(theta - h, e_af, e_ae))) / (
+            2 * h)
+
+    def map(self, levels):
+        n = len(levels)
+        th = np.zeros((n, n))
+        kc = np.zeros((n, n))
+        st = np.empty((n, n), dtype=object)
+        for i, a in enumerate(levels):
+            for k, b in enumerate(levels):
+                th[i, k], st[i, k] = self.equilibrium(a, b)
+                kc[i, k] = self.k_c(th[i, k], a, b)
+        return th, kc, st
+
+
+def run(quick: bool = True) -> dict:
+    """OpenSim vs wristjax on the equilibrium + stiffness map (see module docstring)."""
+    try:
+        import opensim  # noqa: F401
+    except Exception as exc:  # noqa: BLE001
+        return {"skipped": f"OpenSim not importable ({exc!r}); install the optional peer with "
+                           "`pip install -e .[peers]` (opensim 4.6 wheels on PyPI)"}
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import wristjax as wj
+    from wristjax.equilibrium import equilibrium_map
+
+    from ._timing import time_jax
+    from .reference_numpy import moment_arm_np, numpy_params
+
+    params = wj.default_params()
+    P = numpy_params(params)
+    t0 = time.perf_counter()
+    osw = OpenSimWrist(P)
+    build_s = time.perf_counter() - t0
+    n = 5 if quick else 11
+    levels = np.linspace(0.0, 1.0, n)
+    osw.n_evals = 0
+    t0 = time.perf_counter()
+    th_os, kc_os, st_os = osw.map(levels)
+    os_s = time.perf_counter() - t0
+    os_per_point = os_s / (n * n)
+    evals_per_point = osw.n_evals / (n * n)
+
+    # wristjax: per-point cost from the 101x101 map (full model, reflex on), same process
+    f101 = jax.jit(lambda p: equilibrium_map(p, 101))
+    t101 = time_jax(f101, params, repeats=3)
+    wj_per_point = t101["run_s"] / 101 ** 2
+    # side-by-side map without reflex (OpenSim has none), same grid as OpenSim
+    p0 = params.replace(k_rfs=0.0, k_rfd=0.0)
+    eq = equilibrium_map(p0, n)
+    th_wj, kc_wj = np.asarray(eq.theta), np.asarray(eq.k_c)
+
+    # geometry mismatch of the two-point paths
+    tg = np.linspace(-1.22, 1.22, 49)
+    r_os = osw.moment_arms(tg)
+    r_wj = np.stack([[moment_arm_np(t, m["coef"]) for m in P["muscles"]] for t in tg])
+    r0_err = float(np.max(np.abs(osw.moment_arms([0.0])[0] - r_wj[24])))
+
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    fig_path = RESULTS / "opensim_maps.png"
+    _figure(fig_path, levels, th_wj, th_os, kc_wj, kc_os, tg, r_wj, r_os, [m["name"] for m in P["muscles"]])
+    conv = np.mean(st_os == "converged")
+    return {
+        "timings": {
+            "opensim_map": {"run_s": os_s, "n": n * n, "per_item_s": os_per_point, "repeats": 1,
+                            "note": f"{n}x{n} grid, {evals_per_point:.1f} equilibrateMuscles calls per point; "
+                                    f"model build {build_s:.2f} s"},
+            "wristjax_map_101": {"compile_s": t101["compile_s"], "run_s": t101["run_s"], "n": 101 ** 2,
+                                 "per_item_s": wj_per_point, "repeats": 3, "note": "full model, reflex on"},
+        },
+        "ratios": {"maps_opensim_vs_wristjax_per_point": os_per_point / wj_per_point},
+        "checks": {
+            "moment_arm_at_0_max_abs_diff_m": r0_err,
+            "path_L_rms_error_m_max": max(pth["rms_L"] for pth in osw.paths),
+            "moment_arm_max_abs_diff_over_range_m": float(np.max(np.abs(r_os - r_wj))),
+            "theta_max_abs_diff_vs_wristjax_noreflex_rad": float(np.max(np.abs(th_os - th_wj))),
+            "k_c_max_abs_diff_vs_wristjax_noreflex_Nm_per_rad": float(np.max(np.abs(kc_os - kc_wj))),
+            "opensim_fraction_converged": float(conv),
+        },
+        "figures": [str(fig_path.relative_to(RESULTS.parent.parent))],
+        "notes": ["OpenSim muscles: Millard2012EquilibriumMuscle, default curves except tendon strain at F0 = "
+                  "eps0_se; two-point paths matching L_MT(0) and r(0); no reflex. wristjax map in the figure: "
+                  "k_rfs = k_rfd = 0."],
+    }
+
+
+def _figure(path, levels, th_wj, th_os, kc_wj, kc_os, tg, r_wj, r_os, names):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from wristjax.io import save_figure
+
+    fig, ax = plt.subplots(2, 3, figsize=(14, 8))
+    ext = [levels[0], levels[-1], levels[0], levels[-1]]
+    vt = max(np.abs(th_wj).max(), np.abs(th_os).max())
+    for a, z, title in ((ax[0, 0], th_wj, "wristjax θ* [deg] (no reflex)"), (ax[0, 1], th_os, "OpenSim θ* [deg]")):
+        im = a.imshow(np.degrees(z).T, origin="lower", extent=ext, cmap="coolwarm", vmin=-np.degrees(vt),
+                      vmax=np.degrees(vt), aspect="auto")
+        a.set(xlabel="e_af", ylabel="e_ae", title=title)
+        fig.colorbar(im, ax=a)
+    kmax = max(kc_wj.max(), kc_os.max())
+    for a, z, title in ((ax[1, 0], kc_wj, "wristjax k_c [N·m/rad]"), (ax[1, 1], kc_os, "OpenSim k_c [N·m/rad]")):
+        im = a.imshow(z.T, origin="lower", extent=ext, cmap="viridis", vmin=0, vmax=kmax, aspect="auto")
+        a.set(xlabel="e_af", ylabel="e_ae", title=title)
+        fig.colorbar(im, ax=a)
+    d = np.degrees(th_os - th_wj)
+    im = ax[0, 2].imshow(d.T, origin="lower", extent=ext, cmap="PuOr", aspect="auto")
+    ax[0, 2].set(xlabel="e_af", ylabel="e_ae", title="θ* OpenSim − wristjax [deg]")
+    fig.colorbar(im, ax=ax[0, 2])
+    for i, nm in enumerate(names):
+        ax[1, 2].plot(np.degrees(tg), 1e3 * r_wj[:, i], "-", label=f"{nm} wristjax")
+        ax[1, 2].plot(np.degrees(tg), 1e3 * r_os[:, i], "--", label=f"{nm} OpenSim path")
+    ax[1, 2].set(xlabel="θ [deg]", ylabel="moment arm [mm]", title="moment arms")
+    ax[1, 2].legend(fontsize=7)
+    fig.tight_layout()
+    save_figure(fig, path)
+    plt.close(fig)
