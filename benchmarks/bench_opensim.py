@@ -8,12 +8,14 @@ ECRB as ``Millard2012EquilibriumMuscle`` with wristjax's default F0, l0 and l_ts
 eps0_se, every other curve at Millard's defaults), and the same two-sided passive
 joint moment M_p as an ``ExpressionBasedCoordinateForce``.
 
-Each muscle path is two points (origin on the forearm, insertion on the hand).  They
-are placed so that L_MT(0) and the moment arm at θ = 0 equal the default geometry
-exactly (r(0) = -dL_MT/dθ(0) of the MoBL polynomial), and the remaining freedom is
-used to follow the polynomial's L_MT(θ) over the valid range in least squares (a
-straight two-point path cannot follow it exactly: the figure reports the moment-arm
-mismatch).
+Each muscle path has two points: the origin fixed on the forearm and the insertion a
+``MovingPathPoint`` on the hand (an OpenSim feature for tendons that slide over
+bones) whose hand-frame location follows θ so that the path length equals wristjax's
+L_MT(θ) polynomial over the whole range.  The moment arm OpenSim computes is then
+-dL_MT/dθ: it matches the default geometry at θ = 0 (as the issue asks) and over the
+range (checks ``moment_arm_*``), so the two maps differ only by the muscle models
+(Millard's curves vs Winters', no reflex in OpenSim).  A fixed two-point path cannot
+do this: its moment arm changes by up to 9 mm over the range.
 
 Task, as wristjax's map: for each co-activation (e_af -> FCR, e_ae -> ECRL and ECRB;
 activation = excitation, activation dynamics ignored, Millard's minimum activation
@@ -39,46 +41,30 @@ import numpy as np
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
-def _fit_path(coef, e_guess=0.03):
-    """Two path points (origin in ground, insertion in the hand frame) for one muscle.
+def _moving_insertion(coef, D, theta_range=1.3, n_knots=105):
+    """Hand-frame insertion path (x_h(θ), y_h(θ)) [m] reproducing L_MT(θ) exactly.
 
-    Origin O = (x_o, -D, 0), insertion P = (x_p, y_p, 0) rotated by θ about z.  L(0) and
-    dL/dθ(0) match the polynomial exactly (two equality constraints solved inside the
-    residual), the rest by least squares over θ ∈ [-1.22, 1.22].
+    The origin is fixed on the forearm at O = (dL/dθ(0), -D); the insertion is placed, in
+    ground coordinates, at G(θ) = (dL/dθ(0), -D + L_MT(θ)): the path stays parallel to the
+    forearm, its length is the polynomial's L_MT(θ), and the moment arm OpenSim computes is
+    -dL_MT/dθ (a straight line at x = dL/dθ(0) through the joint frame gives exactly r(0)).
+    Returned in the hand frame, P(θ) = R(-θ) G(θ), sampled on ``n_knots`` knots for SimmSpline.
     """
-    from scipy.optimize import least_squares
-
     c = np.asarray(coef, float)
-    th = np.linspace(-1.22, 1.22, 61)
-    L_poly = np.polyval(c[::-1], th)
-    L0, dL0 = c[0], c[1]
+    th = np.linspace(-theta_range, theta_range, n_knots)
+    L = np.polyval(c[::-1], th)
+    gx = np.full_like(th, c[1])
+    gy = -D + L
+    xh = gx * np.cos(th) + gy * np.sin(th)
+    yh = -gx * np.sin(th) + gy * np.cos(th)
+    return th, xh, yh
 
-    def points(z):
-        x_p, y_p, a = z
-        x_o = x_p + L0 * math.sin(a)
-        D = L0 * math.cos(a) - y_p
-        return x_o, D, x_p, y_p
 
-    def L_of(z, t):
-        x_o, D, x_p, y_p = points(z)
-        xr = x_p * np.cos(t) - y_p * np.sin(t)
-        yr = x_p * np.sin(t) + y_p * np.cos(t)
-        return np.hypot(x_o - xr, -D - yr)
-
-    def res(z):
-        h = 1e-6
-        dL = (L_of(z, h) - L_of(z, -h)) / (2 * h)
-        return np.concatenate([(L_of(z, th) - L_poly) * 1.0, [1e3 * (dL - dL0)]])
-
-    best = None
-    for y0 in (0.01, 0.02, 0.04):
-        z0 = np.array([dL0, y0, 0.0])  # a line parallel to the forearm at x = dL/dθ(0)
-        sol = least_squares(res, z0, x_scale=[0.01, 0.01, 0.1])
-        if best is None or sol.cost < best.cost:
-            best = sol
-    x_o, D, x_p, y_p = points(best.x)
-    return dict(origin=(x_o, -D, 0.0), insertion=(x_p, y_p, 0.0),
-                L=lambda t: L_of(best.x, t), rms_L=float(np.sqrt(np.mean((L_of(best.x, th) - L_poly) ** 2))))
+def _spline(osim, xs, ys):
+    f = osim.SimmSpline()
+    for a, b in zip(xs, ys):
+        f.addPoint(float(a), float(b))
+    return f
 
 
 class OpenSimWrist:
@@ -87,6 +73,11 @@ class OpenSimWrist:
     def __init__(self, P):
         import opensim as osim
 
+        try:  # no opensim.log in the working directory, and no per-muscle info chatter
+            osim.Logger.removeFileSink()
+            osim.Logger.setLevelString("Warn")
+        except Exception:  # noqa: BLE001
+            pass
         self.osim = osim
         self.P = P
         j = P["joint"]
@@ -102,19 +93,26 @@ class OpenSimWrist:
         coord.setRangeMin(j["theta_min"])
         coord.setRangeMax(j["theta_max"])
         model.addJoint(joint)
-        self.paths = []
         self.muscles = []
         for m in P["muscles"]:
-            path = _fit_path(m["coef"])
+            D = m["coef"][0] - 0.03  # origin 3 cm short of the whole length: insertion ~3 cm distal
+            th, xh, yh = _moving_insertion(m["coef"], D)
             mus = osim.Millard2012EquilibriumMuscle(m["name"], m["F0"], m["l0"], m["l_ts"], 0.0)
-            mus.addNewPathPoint(m["name"] + "_origin", model.getGround(), osim.Vec3(*path["origin"]))
-            mus.addNewPathPoint(m["name"] + "_insertion", hand, osim.Vec3(*path["insertion"]))
+            mus.addNewPathPoint(m["name"] + "_origin", model.getGround(), osim.Vec3(m["coef"][1], -D, 0))
             mus.set_ignore_activation_dynamics(True)
             mus.set_ignore_tendon_compliance(False)
-            tfl = mus.upd_TendonForceLengthCurve()
-            tfl.set_strain_at_one_norm_force(m["eps0_se"])
+            mus.upd_TendonForceLengthCurve().set_strain_at_one_norm_force(m["eps0_se"])
+            mpp = osim.MovingPathPoint()
+            mpp.setName(m["name"] + "_insertion")
+            mpp.setParentFrame(hand)
+            mpp.set_x_location(_spline(osim, th, xh))
+            mpp.set_y_location(_spline(osim, th, yh))
+            mpp.set_z_location(osim.Constant(0.0))
+            mpp.setXCoordinate(coord)
+            mpp.setYCoordinate(coord)
+            mpp.setZCoordinate(coord)
+            mus.updGeometryPath().updPathPointSet().adoptAndAppend(mpp)
             model.addForce(mus)
-            self.paths.append(path)
             self.muscles.append(mus)
         expr = (f"-({j['k_p']}*q + {j['b_p']}*qdot + {j['k_pg_f']}*(exp({j['k_pe_f']}*q) - 1)"
                 f" - {j['k_pg_e']}*(exp(-{j['k_pe_e']}*q) - 1))")
@@ -201,8 +199,7 @@ def run(quick: bool = True) -> dict:
 
     jax.config.update("jax_enable_x64", True)
     import wristjax as wj
-    from wristjax.equilibrium import equilibrium_map
-
+    from ._shared import map_fn
     from ._timing import time_jax
     from .reference_numpy import moment_arm_np, numpy_params
 
@@ -221,15 +218,15 @@ def run(quick: bool = True) -> dict:
     evals_per_point = osw.n_evals / (n * n)
 
     # wristjax: per-point cost from the 101x101 map (full model, reflex on), same process
-    f101 = jax.jit(lambda p: equilibrium_map(p, 101))
+    f101 = map_fn(101)
     t101 = time_jax(f101, params, repeats=3)
     wj_per_point = t101["run_s"] / 101 ** 2
     # side-by-side map without reflex (OpenSim has none), same grid as OpenSim
     p0 = params.replace(k_rfs=0.0, k_rfd=0.0)
-    eq = equilibrium_map(p0, n)
+    eq = map_fn(n)(p0)
     th_wj, kc_wj = np.asarray(eq.theta), np.asarray(eq.k_c)
 
-    # geometry mismatch of the two-point paths
+    # geometry check: OpenSim's moment arms against r(θ) = -dL_MT/dθ of the polynomial
     tg = np.linspace(-1.22, 1.22, 49)
     r_os = osw.moment_arms(tg)
     r_wj = np.stack([[moment_arm_np(t, m["coef"]) for m in P["muscles"]] for t in tg])
@@ -250,7 +247,6 @@ def run(quick: bool = True) -> dict:
         "ratios": {"maps_opensim_vs_wristjax_per_point": os_per_point / wj_per_point},
         "checks": {
             "moment_arm_at_0_max_abs_diff_m": r0_err,
-            "path_L_rms_error_m_max": max(pth["rms_L"] for pth in osw.paths),
             "moment_arm_max_abs_diff_over_range_m": float(np.max(np.abs(r_os - r_wj))),
             "theta_max_abs_diff_vs_wristjax_noreflex_rad": float(np.max(np.abs(th_os - th_wj))),
             "k_c_max_abs_diff_vs_wristjax_noreflex_Nm_per_rad": float(np.max(np.abs(kc_os - kc_wj))),
@@ -258,7 +254,7 @@ def run(quick: bool = True) -> dict:
         },
         "figures": [str(fig_path.relative_to(RESULTS.parent.parent))],
         "notes": ["OpenSim muscles: Millard2012EquilibriumMuscle, default curves except tendon strain at F0 = "
-                  "eps0_se; two-point paths matching L_MT(0) and r(0); no reflex. wristjax map in the figure: "
+                  "eps0_se; MovingPathPoint insertions reproducing L_MT(θ); no reflex. wristjax map in the figure: "
                   "k_rfs = k_rfd = 0."],
     }
 

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import re
+import time
 from pathlib import Path
 
 import numpy as np
@@ -207,10 +208,10 @@ def run(quick: bool = True) -> dict:
 
     jax.config.update("jax_enable_x64", True)
     import wristjax as wj
-    from wristjax.equilibrium import equilibrium_map
     from wristjax.model import channel_to_muscles, net_moment_static
     from wristjax.statics import release_equilibrium
 
+    from ._shared import map_fn
     from ._timing import time_jax
 
     timings, ratios, checks, notes = {}, {}, {}, []
@@ -220,11 +221,14 @@ def run(quick: bool = True) -> dict:
     reps = 3 if quick else 5
 
     # ---------------- 1. flops of the map workload ----------------
-    fmap = jax.jit(lambda p: equilibrium_map(p, n))
+    fmap = map_fn(n)
+    t0 = time.perf_counter()
     compiled = fmap.lower(p64).compile()
+    compile_map = time.perf_counter() - t0
     xla = _xla_cost(compiled)
     mine = hlo_flops(compiled.as_text())
-    t_map = time_jax(fmap, p64, repeats=reps)
+    t_map = time_jax(compiled, p64, repeats=reps)
+    t_map["compile_s"] = compile_map
     peak = cpu_peak_flops(64)
     achieved = mine["flops"] / t_map["run_s"]
     timings[f"map_{n}x{n}_f64"] = dict(compile_s=t_map["compile_s"], run_s=t_map["run_s"], n=n * n,
@@ -269,10 +273,12 @@ def run(quick: bool = True) -> dict:
 
         return jax.vmap(one)(EF.reshape(-1), EE.reshape(-1))
 
-    fnaive = jax.jit(naive)
-    c_naive = fnaive.lower(p64).compile()
+    t0 = time.perf_counter()
+    c_naive = jax.jit(naive).lower(p64).compile()
+    compile_naive = time.perf_counter() - t0
     f_naive = hlo_flops(c_naive.as_text())
-    t_naive = time_jax(fnaive, p64, repeats=reps)
+    t_naive = time_jax(c_naive, p64, repeats=reps)
+    t_naive["compile_s"] = compile_naive
     th_naive = np.asarray(t_naive["out"][0]).reshape(n, n)
     eq64 = t_map["out"]
     th_map = np.asarray(eq64.theta)
