@@ -576,8 +576,8 @@ def _grid(duration, sampling_rate):
 
 
 def fig3_protocol(*, duration: float = 4.0, t_cocontraction: float = 2.0, burst_frequency: float = 5.0,
-                  burst_duty: float = 0.5, burst_amplitude: float = 0.022,
-                  cocontraction_amplitude=(0.017, 0.017), pulse_width: float = 250e-6,
+                  burst_duty: float = 0.5, burst_amplitude: float = 0.017,
+                  cocontraction_amplitude=(0.020, 0.019), pulse_width: float = 250e-6,
                   pulse_frequency: float = 40.0, sampling_rate: float = 100.0) -> Protocol:
     """The paper's Fig. 3 experiment as a stimulation schedule.
 
@@ -587,8 +587,11 @@ def fig3_protocol(*, duration: float = 4.0, t_cocontraction: float = 2.0, burst_
     stimulation (``cocontraction_amplitude`` = (flexor, extensor) [A]); the extensor
     bursts continue on top (the tremor source keeps going, as in the experiment
     where EDC kept being stimulated).  All pulses: ``pulse_width`` [s] at
-    ``pulse_frequency`` [Hz].  The defaults give e_as ≈ 0.75 during bursts and
-    ≈ 0.2 for the co-contraction (threshold 12 mA at 250 µs).
+    ``pulse_frequency`` [Hz].  With the default recruitment (threshold 12 mA at
+    250 µs) the defaults give e_as ≈ 0.13 during bursts and ≈ 0.38 / 0.28
+    (flexor / extensor) for the co-contraction; with the default 3-muscle
+    parameters the wrist then oscillates ≈ 0.36 rad peak to peak during the bursts
+    alone and ≈ 0.14 rad with co-contraction.
 
     Returns:
         :class:`Protocol` with pulse-train columns for both channels.
