@@ -37,5 +37,17 @@ from .tremor import (  # tremor suppression study (issue 4)
     sinusoidal_tremor,
     tremor_metrics,
 )
+from .recording import (  # recordings and synthetic data (issue 5)
+    Protocol,
+    Recording,
+    bandpass,
+    detrend,
+    fig3_protocol,
+    load_recording,
+    save_recording,
+    sinusoid_protocol,
+    synthetic_recording,
+)
+from .fit import FitResult, IdentifiabilityWarning, fit, save_fit  # fitting recordings (issue 5)
 
 __version__ = "0.1.0"

@@ -1,0 +1,126 @@
+"""``wristjax fit RECORDING [RECORDING ...] --free NAMES --out DIR``: fit the model to recordings.
+
+Writes into ``--out``: ``params.toml`` (fitted parameters, :func:`wristjax.save_params`
+format), ``report.md`` (estimates ± standard errors, correlations, identifiability
+warnings), ``fit.json``, ``residuals.npz`` and the figures ``fit_rate.png``
+(recorded vs fitted angular rate) and ``loss_history.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from ._common import add_params_options, load_params_from_args, progress
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "fit",
+        help="fit free model/drive parameters to gyroscope recordings (estimates ± s.e., figures)",
+        description="Fit the wrist model to one or several recordings (CSV/NPZ in the wristjax-recording-1 "
+        "format; see wristjax.recording).  Free parameters by name: a per-muscle field alone is a scale "
+        "factor for all muscles (e.g. F0), F0[FCR] one muscle's value, joint fields (J, k_p, b_p) their "
+        "value, drive parameters tremor_amplitude [N m], tremor_frequency [Hz], tremor_phase [rad], "
+        "bias [rad/s], drift [rad/s^2] (NAME@k for recording k only, NAME@* one per recording).",
+    )
+    p.add_argument("recordings", nargs="+", type=Path, help="recording file(s), .csv or .npz")
+    p.add_argument("--free", required=True, help="comma-separated free parameter names, e.g. J,b_p,F0,bias")
+    add_params_options(p)
+    p.add_argument("--out", type=Path, default=Path("results/fit"), help="output folder (default: %(default)s)")
+    p.add_argument("--variant", default="full", choices=["full", "simplified", "no_muscle"],
+                   help="model variant (default: %(default)s)")
+    p.add_argument("--method", default="adam", choices=["adam", "lbfgs", "lm"],
+                   help="optimiser: adam (default), lbfgs, or lm (Levenberg-Marquardt; fastest for few parameters)")
+    p.add_argument("--n-steps", type=int, default=None, help="maximum optimiser steps (default: 300 adam, "
+                   "100 lbfgs, 50 lm)")
+    p.add_argument("--lr", type=float, default=0.02, help="Adam learning rate in log units (default: %(default)s)")
+    p.add_argument("--restarts", type=int, default=1, help="random restarts, batched (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the restart perturbations (default: %(default)s)")
+    p.add_argument("--dt", type=float, default=2e-4, help="integration step [s] (default: %(default)s)")
+    p.add_argument("--tremor-amplitude", type=float, default=None,
+                   help="start value of the tremor moment amplitude [N m] (default: none, 0.05 when free)")
+    p.add_argument("--tremor-frequency", type=float, default=None,
+                   help="start value of the tremor frequency [Hz] (default: spectral peak of the recording)")
+    p.add_argument("--sigma-rate", type=float, default=0.02,
+                   help="angular-rate noise scale [rad/s] weighting its residuals (default: %(default)s)")
+    p.add_argument("--sigma-angle", type=float, default=0.005,
+                   help="angle noise scale [rad] weighting its residuals (default: %(default)s)")
+    p.add_argument("--truth", type=Path, default=None,
+                   help="optional JSON {name: true value} to add a 'true' column to the report")
+    p.set_defaults(func=run)
+
+
+def _bar(k: int, n: int, loss: float, t0: float) -> None:
+    w = 30
+    f = int(w * k / n)
+    sys.stdout.write(f"\r[wristjax fit] [{'#' * f}{'.' * (w - f)}] step {k}/{n}  best loss {loss:.6g}  "
+                     f"{time.time() - t0:.0f} s")
+    sys.stdout.flush()
+
+
+def run(args: argparse.Namespace) -> int:
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+    import numpy as np  # noqa: PLC0415
+
+    import wristjax as wj  # noqa: PLC0415
+    from wristjax.fit import fit, save_fit  # noqa: PLC0415
+    from wristjax.io import save_figure  # noqa: PLC0415
+
+    params = load_params_from_args(args)
+    recs = [wj.load_recording(r) for r in args.recordings]
+    drive0 = {}
+    if args.tremor_amplitude is not None:
+        drive0["tremor_amplitude"] = args.tremor_amplitude
+    if args.tremor_frequency is not None:
+        drive0["tremor_frequency"] = args.tremor_frequency
+    truth = None
+    if args.truth is not None:
+        try:
+            truth = json.loads(Path(args.truth).read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise ValueError(f"--truth {args.truth}: cannot read a JSON object: {e}") from None
+        if not isinstance(truth, dict):
+            raise ValueError(f"--truth {args.truth}: expected a JSON object name -> value")
+    import jax  # noqa: PLC0415
+
+    progress(f"fitting {len(recs)} recording(s) ({', '.join(r.label for r in recs)}), free: {args.free}; "
+             f"variant {args.variant}, method {args.method} (the first step compiles)")
+    t0 = time.time()
+    res = fit(recs, params, free=args.free, drive0=drive0 or None, variant=args.variant, dt=args.dt,
+              method=args.method, n_steps=args.n_steps, learning_rate=args.lr, n_restarts=args.restarts,
+              key=jax.random.PRNGKey(args.seed), sigma_rate=args.sigma_rate, sigma_angle=args.sigma_angle,
+              progress=lambda k, n, loss: _bar(k, n, loss, t0))
+    print()
+    out = Path(args.out)
+    paths = save_fit(res, out, truth=truth)
+    # figures
+    n = len(recs)
+    fig, axes = plt.subplots(n, 1, figsize=(9, 2.8 * n), squeeze=False)
+    for i, rec in enumerate(recs):
+        ax = axes[i, 0]
+        ax.plot(rec.t, rec.angular_rate, color="0.5", lw=0.8, label="recorded")
+        ax.plot(rec.t, res.model_rate[i], "r", lw=1.0, label="fitted model")
+        ax.set_ylabel("angular rate [rad/s]\n(+ flexion)")
+        ax.set_title(rec.label, fontsize=9)
+        ax.legend(loc="upper right", fontsize=8)
+    axes[-1, 0].set_xlabel("time [s]")
+    save_figure(fig, out / "fit_rate.png")
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    h = np.asarray(res.loss_history)
+    ax.semilogy(np.arange(1, h.shape[0] + 1), h, lw=1)
+    ax.set_xlabel("step")
+    ax.set_ylabel("loss (mean squared weighted residual)")
+    ax.set_title(f"{res.method}: final best loss {res.loss:.4g}")
+    save_figure(fig, out / "loss_history.png")
+    print(res.summary())
+    print(res.table(truth))
+    progress(f"final loss {res.loss:.6g}; wrote {', '.join(sorted(p.name for p in paths.values()))}, "
+             f"fit_rate.png, loss_history.png to {out}/")
+    return 0 if res.status != "diverged" else 1
