@@ -60,7 +60,14 @@ def p5():
 
 @pytest.fixture(scope="session")
 def theta_eq02(p3):
-    """Release equilibrium [rad] of the defaults at e_af = e_ae = 0.2, u_h = 0 (a Python float)."""
-    th, _, status = wj.release_equilibrium(p3, jnp.full(3, 0.2), jnp.zeros(3), 0.0)
-    assert int(status) == 0
+    """Static equilibrium [rad] of the defaults at e_af = e_ae = 0.2, u_h = 0 (a Python float).
+
+    Found with SciPy's brentq on the jitted static net moment (much cheaper to compile than
+    ``release_equilibrium``; the wrist released from 0 extends, and the root is bracketed in [-0.6, 0]).
+    """
+    from scipy.optimize import brentq  # noqa: PLC0415
+
+    net = jax.jit(lambda th: wj.net_moment_static(p3, th, jnp.full(3, 0.2), jnp.zeros(3), 0.0))
+    th = brentq(lambda x: float(net(x)), -0.6, 0.0, xtol=1e-14, rtol=1e-14)
+    assert abs(float(net(th))) < 1e-9
     return float(th)

@@ -1,0 +1,131 @@
+"""Simulation: the three variants, rest = equilibrium, eq. (1) bookkeeping, vmap == loop, exact delay.
+
+All full-model runs share one compiled program (conftest: ``SIM``, float ``theta0``,
+``canonical_inputs``).
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import N_BUFFER3, SIM, canonical_inputs
+
+import wristjax as wj
+from wristjax.muscle import rigid_fibre_length
+
+
+@pytest.fixture(scope="module")
+def runs(p3, theta_eq02):
+    inp = canonical_inputs(e_af=0.2, e_ae=0.2, amp=0.1, freq=5.0)
+    return {v: wj.simulate(p3, inp, **SIM, variant=v, theta0=theta_eq02) for v in ("full", "simplified", "no_muscle")}
+
+
+def test_trajectory_shapes_and_finiteness(runs):
+    T = int(round(SIM["duration"] / SIM["dt"])) + 1
+    for v, tr in runs.items():
+        assert tr.t.shape == (T,) and tr.theta.shape == (T,) and tr.omega.shape == (T,), v
+        for k in ("e_n", "e_at", "e_a", "e_m", "a", "l_m", "l_if", "a_if", "eps_t", "eps_if", "u_rf", "F", "moment"):
+            assert getattr(tr, k).shape == (T, 3), (v, k)
+        assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree.leaves(tr)), v
+        np.testing.assert_allclose(tr.t, np.arange(T) * SIM["dt"], atol=1e-12)
+
+
+def test_variants_differ_as_built(runs, p3):
+    full, simp, none = runs["full"], runs["simplified"], runs["no_muscle"]
+    # no muscle: passive joint only
+    assert np.all(np.asarray(none.F) == 0) and np.all(np.asarray(none.M_muscle) == 0)
+    # simplified: rigid tendon, no spindle feedback
+    assert np.all(np.asarray(simp.eps_t) == 0) and np.all(np.asarray(simp.u_rf) == 0)
+    rigid = jax.vmap(lambda th: jax.vmap(rigid_fibre_length, in_axes=(None, 0))(th, p3.muscles))(simp.theta)
+    np.testing.assert_allclose(simp.l_m, rigid, rtol=1e-12)
+    # full: compliant tendon carries the force
+    assert np.all(np.asarray(full.eps_t) > 0)
+    # FES excitation reaches the muscles by channel: FCR <- e_af, ECRL/ECRB <- e_ae
+    np.testing.assert_allclose(full.e_a, 0.2, rtol=1e-12)
+    # co-contraction attenuates the tremor compared with the passive joint
+    amp = {v: np.ptp(np.asarray(tr.theta)[500:]) for v, tr in runs.items()}
+    assert amp["full"] < 0.5 * amp["no_muscle"] and amp["simplified"] < 0.5 * amp["no_muscle"]
+
+
+def test_joint_equation_bookkeeping(runs, p3):
+    """Moments add up as eq. (1) says, and J dω/dt matches the moment sum (central differences)."""
+    for v, tr in runs.items():
+        np.testing.assert_allclose(tr.M_muscle, np.sum(np.asarray(tr.moment), axis=1), atol=1e-12)
+        np.testing.assert_allclose(np.asarray(tr.M_mtf) - np.asarray(tr.M_mte), tr.M_muscle, atol=1e-12)
+        assert np.all(np.asarray(tr.M_mtf) >= 0) and np.all(np.asarray(tr.M_mte) >= 0)
+        net = np.asarray(tr.M_muscle - tr.M_p + tr.M_g + tr.M_e)
+        om = np.asarray(tr.omega)
+        acc_fd = (om[2:] - om[:-2]) / (2 * SIM["dt"])
+        acc = net[1:-1] / float(p3.joint.J)
+        assert np.max(np.abs(acc_fd - acc)) < 1e-3 * np.max(np.abs(acc)), v
+        np.testing.assert_allclose(tr.M_e, 0.1 * np.sin(2 * np.pi * 5.0 * np.asarray(tr.t)), atol=1e-12)
+
+
+def test_release_equilibrium_is_a_rest_state(p3, theta_eq02):
+    """Started at the static equilibrium with no tremor, the full model stays there (statics == dynamics)."""
+    tr = wj.simulate(p3, canonical_inputs(e_af=0.2, e_ae=0.2, amp=0.0), **SIM, theta0=theta_eq02)
+    assert np.max(np.abs(np.asarray(tr.theta) - theta_eq02)) < 1e-9
+    assert np.max(np.abs(np.asarray(tr.omega))) < 1e-7
+    assert np.max(np.abs(np.diff(np.asarray(tr.l_m), axis=0))) < 1e-10
+
+
+def _batch_cases(p3):
+    scales = [(1.0, 18.0, 0.0029, 0.2, 0.10), (1.2, 10.0, 0.0035, 0.3, 0.05), (0.8, 25.0, 0.0025, 0.1, 0.15)]
+    ps, ins = [], []
+    for f0s, krfs, J, e, amp in scales:
+        ps.append(p3.replace(F0=np.asarray(p3.muscles.F0) * f0s, k_rfs=krfs, J=J))
+        ins.append(canonical_inputs(e_af=e, e_ae=0.2, amp=amp, freq=6.0))
+    return ps, ins
+
+
+def test_vmap_over_params_and_inputs_equals_loop(p3, theta_eq02):
+    ps, ins = _batch_cases(p3)
+    stack = lambda xs: jax.tree.map(lambda *a: jnp.stack(a), *xs)  # noqa: E731
+    bp, bi = stack(ps), stack(ins)
+    batched = jax.vmap(lambda p, i: wj.simulate(p, i, **SIM, theta0=theta_eq02, n_buffer=N_BUFFER3))(bp, bi)
+    assert batched.theta.shape == (3, int(round(SIM["duration"] / SIM["dt"])) + 1)
+    for b, (p, i) in enumerate(zip(ps, ins, strict=True)):
+        tr = wj.simulate(p, i, **SIM, theta0=theta_eq02)
+        for name in ("theta", "omega", "l_m", "F", "u_rf", "e_n"):
+            np.testing.assert_allclose(getattr(batched, name)[b], getattr(tr, name), rtol=1e-9, atol=1e-12,
+                                       err_msg=f"case {b}, {name}")
+    # the cases really differ (the test would catch a batch that ignored its axis)
+    assert np.ptp(np.asarray(batched.theta[:, -1])) > 1e-3
+
+
+# --------------------------------------------------------------------------- delay exactness
+def _recover_u_n(e_n, T_en, dt):
+    """u_n held over each step, recovered exactly from RK4 on ė_n = (u_n - e_n)/T_en (u_n constant per step)."""
+    z = -dt / T_en
+    R = 1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24  # RK4 stability polynomial: e_{k+1} = u + (e_k - u) R
+    return (e_n[1:] - e_n[:-1] * R) / (1 - R)
+
+
+def test_reflex_enters_u_n_exactly_tau_d_later(p3, theta_eq02):
+    """A stretch pulse (M_e) makes each spindle fire; its output enters u_n exactly n_d = τ_d/dt steps later.
+
+    u_h = 0, so u_n is the delayed reflex alone, and it is recovered exactly from the e_n trace.  The
+    extensors (τ_d = 28.6 ms = 143 steps) fire after a flexing pulse at 20-40 ms, FCR (25.8 ms = 129
+    steps) after an extending pulse at 100-120 ms.
+    """
+    s = np.zeros(41)
+    s[4:8], s[20:24] = 1.2, -2.0
+    tr = wj.simulate(p3, canonical_inputs(e_af=0.2, e_ae=0.2, amp=0.0, samples=s), **SIM, theta0=theta_eq02)
+    dt = SIM["dt"]
+    u_rf, e_n = np.asarray(tr.u_rf), np.asarray(tr.e_n)
+    assert np.all(u_rf[0] == 0)  # every spindle slack at rest: the buffer starts at 0
+    for m in range(3):
+        nd = int(round(float(p3.muscles.tau_d[m]) / dt))
+        assert nd == {0: 129, 1: 143, 2: 143}[m]
+        u_n = _recover_u_n(e_n[:, m], float(p3.muscles.T_en[m]), dt)
+        j1 = int(np.argmax(u_rf[:, m] > 0))  # first sample with the spindle firing
+        assert j1 > 0 and u_rf[:, m].max() > 0.05
+        k1 = int(np.argmax(np.abs(u_n) > 1e-12))  # first step whose u_n is not 0
+        assert np.all(np.abs(u_n[:k1]) < 1e-12) and np.all(e_n[: k1 + 1, m] == 0)
+        # the first step whose average output is non-zero is the step ending at sample j1 (or the next one)
+        assert k1 - nd in (j1 - 1, j1), (m, k1, nd, j1)
+        if m > 0:  # smooth extensor response: the whole pulse shape arrives at lag n_d, not n_d +- 1
+            step_avg = 0.5 * (u_rf[:-1, m] + u_rf[1:, m])
+            err = {lag: np.max(np.abs(u_n[lag:] - step_avg[: len(u_n) - lag])) for lag in (nd - 1, nd, nd + 1)}
+            assert err[nd] < 0.1 * min(err[nd - 1], err[nd + 1]), err
+            assert err[nd] < 0.01 * u_rf[:, m].max(), err
