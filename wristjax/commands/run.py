@@ -25,9 +25,19 @@ def _stage_simulation(params, out: Path, args) -> list[str]:
     return [f"simulation: trajectories of the three variants and theta.png in {out}/"]
 
 
+def _stage_tremor(params, out: Path, args) -> list[str]:
+    """Tremor suppression study (issue 4): Fig. 5, attenuation maps, mechanisms, FES-induced tremor."""
+    from .tremor import load_config, run_study  # noqa: PLC0415
+
+    cfg_path = Path(__file__).resolve().parents[2] / "sweeps" / "tremor.toml"
+    cfg = load_config(cfg_path if cfg_path.exists() else None)
+    return ["tremor: " + line for line in run_study(params, out, cfg)]
+
+
 # (name, function(params, out_dir, args) -> summary lines)
 STAGES = [
     ("simulation", _stage_simulation),
+    ("tremor", _stage_tremor),
 ]
 
 

@@ -238,22 +238,26 @@ def _maps(params, out, cfg, A, curve, T, np):
     styles = {"full": "r", "simplified": "g", "reduced": "b"}
     for v in m.metrics:
         for j, ls in zip(picks, ("-", "--", ":")):
-            ax.plot(m.u_c0, m.attenuation[v][:, j], styles.get(v, "k"), ls=ls, marker=".",
+            ax.plot(m.u_c0, m.attenuation[v][:, j], color=styles.get(v, "k"), linestyle=ls, marker=".",
                     label=f"{v}, {fr[j]:.1f} Hz")
     ax.set_xlabel("co-contraction level u_c0 (along the zero-torque curve)")
     ax.set_ylabel("attenuation ratio θ / θ(no muscle)")
+    ax.axhline(1.0, color="0.5", lw=0.8)
     ax.set_ylim(bottom=0)
+    ax.set_title(f"tremor {A} N·m: below 1 = attenuated, above 1 = amplified", fontsize=9)
     ax.legend(fontsize=7)
     save_figure(fig, out / "attenuation_vs_u_c0.png")
     fig, ax = plt.subplots(figsize=(6, 4))
     picks = sorted({0, len(u) // 2, len(u) - 1})
     for v in m.metrics:
         for i, ls in zip(picks, ("-", "--", ":")):
-            ax.plot(m.frequency, m.attenuation[v][i], styles.get(v, "k"), ls=ls, marker=".",
+            ax.plot(m.frequency, m.attenuation[v][i], color=styles.get(v, "k"), linestyle=ls, marker=".",
                     label=f"{v}, u_c0 = {u[i]:.2f}")
     ax.set_xlabel("tremor frequency [Hz]")
     ax.set_ylabel("attenuation ratio θ / θ(no muscle)")
+    ax.axhline(1.0, color="0.5", lw=0.8)
     ax.set_ylim(bottom=0)
+    ax.set_title(f"tremor {A} N·m: below 1 = attenuated, above 1 = amplified", fontsize=9)
     ax.legend(fontsize=7)
     save_figure(fig, out / "attenuation_vs_frequency.png")
     n_sim = len(u) * len(fr) * len(m.metrics) + len(fr)
