@@ -230,11 +230,11 @@ def _validate(src: str, columns: dict, meta: dict, row_lines=None) -> Recording:
     d = np.diff(t)
     if np.any(d == 0):
         i = int(np.argmax(d == 0)) + 1
-        raise ValueError(f"{_where(src, row_lines, i)}: duplicated time {t[i]!r} s in column 'time_s'")
+        raise ValueError(f"{_where(src, row_lines, i)}: duplicated time {float(t[i]):g} s in column 'time_s'")
     if np.any(d < 0):
         i = int(np.argmax(d < 0)) + 1
         raise ValueError(f"{_where(src, row_lines, i)}: time goes backwards in column 'time_s' "
-                         f"({t[i]!r} s after {t[i - 1]!r} s); time must be strictly increasing")
+                         f"({float(t[i]):g} s after {float(t[i - 1]):g} s); time must be strictly increasing")
     fs_meta = meta.get("sampling_rate_hz")
     if fs_meta is None:
         raise ValueError(f"{src}: missing metadata field 'sampling_rate_hz'")
@@ -268,13 +268,13 @@ def _validate(src: str, columns: dict, meta: dict, row_lines=None) -> Recording:
         kind = COLUMNS[c]
         if kind == "excitation" and (np.any(v < 0) or np.any(v > 1)):
             i = int(np.argmax((v < 0) | (v > 1)))
-            raise ValueError(f"{_where(src, row_lines, i)}: column '{c}' must lie in [0, 1], got {v[i]!r}")
+            raise ValueError(f"{_where(src, row_lines, i)}: column '{c}' must lie in [0, 1], got {float(v[i]):g}")
         if kind == "gate" and np.any((v != 0) & (v != 1)):
             i = int(np.argmax((v != 0) & (v != 1)))
-            raise ValueError(f"{_where(src, row_lines, i)}: column '{c}' is an on/off gate (0 or 1), got {v[i]!r}")
+            raise ValueError(f"{_where(src, row_lines, i)}: column '{c}' is an on/off gate (0 or 1), got {float(v[i]):g}")
         if kind != "excitation" and np.any(v < 0):
             i = int(np.argmax(v < 0))
-            raise ValueError(f"{_where(src, row_lines, i)}: column '{c}' must be >= 0, got {v[i]!r}")
+            raise ValueError(f"{_where(src, row_lines, i)}: column '{c}' must be >= 0, got {float(v[i]):g}")
     meta = dict(meta)
     meta["units"] = {c: units.get(c, "s") for c in columns}
     return Recording(t=t, angular_rate=rate, angle=angle, stim=data, sampling_rate=fs, metadata=meta, source=src)
