@@ -1,0 +1,378 @@
+#!/usr/bin/env python
+"""Write the notebooks in ``notebooks/`` (stripped of outputs) from the cell sources below.
+
+Run ``python scripts/make_notebooks.py`` after editing; ``tests/test_notebooks.py``
+checks that the committed notebooks equal what this script writes, and executes them.
+Every notebook reads ``WRISTJAX_NOTEBOOK_QUICK=1`` (set by the default test run) to
+shrink grids and simulations to smoke-test sizes; without it the notebook runs at
+full size (a few minutes on a laptop CPU).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import nbformat
+
+ROOT = Path(__file__).resolve().parents[1]
+NB_DIR = ROOT / "notebooks"
+
+SETUP = '''\
+import os
+from pathlib import Path
+import jax
+jax.config.update("jax_enable_x64", True)   # the library never flips this itself
+import numpy as np
+import matplotlib.pyplot as plt
+import wristjax as wj
+
+QUICK = os.environ.get("WRISTJAX_NOTEBOOK_QUICK", "0") == "1"  # smoke-test sizes (tests/test_notebooks.py)
+params = wj.default_params()                                     # FCR, ECRL, ECRB (MODEL.md §8)
+print("quick mode" if QUICK else "full size", "| muscles:", params.names)'''
+
+
+def md(s):
+    return nbformat.v4.new_markdown_cell(s)
+
+
+def code(s):
+    return nbformat.v4.new_code_cell(s)
+
+
+NOTEBOOKS = {}
+
+# -----------------------------------------------------------------------------------------
+NOTEBOOKS["01_model_tour"] = [
+    md("""# 01 · A tour of the wrist model
+
+**Question.** What does each piece of the Bó et al. wrist model do — the Winters muscle curves,
+one musculotendon unit held isometric or shortening against a load, and the whole wrist (FCR
+against ECRL + ECRB on a passive joint) when an FES step arrives?
+
+Everything below uses the public API of `wristjax` (SI units at every boundary; muscle curves in
+Winters' normalised units: force / F0, length / l0, velocity in l0/s)."""),
+    code(SETUP),
+    md("## 1. The muscle curves (eqs. 3–9)"),
+    code('''\
+c = wj.curves
+mp = params.muscles
+i = 0  # FCR: every muscle shares the default curve shapes
+l = np.linspace(0.3, 1.8, 300)
+v = np.linspace(-10, 10, 300)
+eps = np.linspace(-0.01, 0.05, 300)
+fig, ax = plt.subplots(1, 3, figsize=(13, 3.2))
+for a in (1.0, 0.5, 0.2):
+    ax[0].plot(l, a * c.force_length(l, a, mp.l_sh[i], mp.l_oo[i], mp.l_shft[i]), label=f"active, a = {a}")
+ax[0].plot(l, c.passive_force(l, mp.pe_sh[i], mp.pe_xm[i]), "k--", label="passive F_pe (eq. 8)")
+ax[0].set(xlabel="CE length l_m / l0", ylabel="force / F0", ylim=(0, 1.3), title="force-length (eqs. 4-5, 8)")
+ax[0].legend(fontsize=7)
+for a in (1.0, 0.3):
+    ax[1].plot(v, c.force_velocity(v, c.v_max(a, mp.v_vm[i], mp.v_rat[i]), mp.v_sh[i], mp.v_shl[i], mp.v_ml[i]),
+               label=f"a = {a}")
+ax[1].set(xlabel="CE velocity [l0/s] (< 0 shortening)", ylabel="f_v", title="force-velocity (eqs. 6-7)")
+ax[1].legend(fontsize=7)
+ax[2].plot(eps * 100, c.tendon_force(eps, mp.se_sh[i], mp.eps0_se[i]))
+ax[2].set(xlabel="tendon strain [%]", ylabel="force / F0", title="tendon (eq. 9)")
+fig.tight_layout()'''),
+    md("## 2. One musculotendon unit (FCR): isometric moment–angle and isotonic shortening"),
+    code('''\
+fcr = jax.tree.map(lambda x: x[0], params.muscles)     # one muscle's parameters (scalars)
+theta = np.linspace(-1.2, 1.2, 9 if QUICK else 61)
+iso = jax.jit(jax.vmap(jax.vmap(lambda th, ea: wj.muscle.steady_state(th, ea, 0.0, fcr, "full"),
+                                in_axes=(0, None)), in_axes=(None, 0)))
+levels = np.array([0.0, 0.25, 0.5, 1.0])
+ss = iso(theta, levels)                                   # dict of (levels, angles) arrays
+F_t = np.linspace(0.0, 1.35, 200)                         # isotonic load / F0
+v_iso = jax.vmap(lambda F: wj.muscle.ce_velocity(1.0, 1.0, F, fcr))(F_t)
+fig, ax = plt.subplots(1, 3, figsize=(13, 3.2))
+for k, ea in enumerate(levels):
+    ax[0].plot(np.degrees(theta), ss["moment"][k], label=f"e_a = {ea}")
+    ax[1].plot(np.degrees(theta), ss["l_m"][k])
+ax[0].set(xlabel="wrist angle [deg] (+ flexion)", ylabel="FCR moment [N m]", title="isometric moment-angle")
+ax[0].legend(fontsize=7)
+ax[1].set(xlabel="wrist angle [deg]", ylabel="fibre length l_m / l0", title="fibres shorten as the wrist flexes")
+ax[2].plot(F_t, v_iso)
+ax[2].axvline(1.0, color="k", lw=0.5)
+ax[2].set(xlabel="isotonic load / F0", ylabel="CE velocity [l0/s]", title="isotonic: Hill's hyperbola (a = 1, l_m = 1)")
+fig.tight_layout()
+print(f"FCR isometric moment at 0 deg, e_a = 1: {float(ss['moment'][-1][len(theta) // 2]):.2f} N m")'''),
+    md("## 3. The whole wrist: response to an FES step on the flexor channel"),
+    code('''\
+T = 0.4 if QUICK else 1.5
+t_on = 0.1 if QUICK else 0.3
+ts = np.linspace(0.0, T, int(round(T / 0.01)) + 1)
+step = np.where(ts >= t_on, 0.3, 0.05)
+inputs = wj.make_inputs(params.n_muscles, e_af=wj.sampled(ts, step, hold=True), e_ae=0.05)
+traj = wj.simulate(params, inputs, duration=T, save_every=10)
+fig, ax = plt.subplots(1, 3, figsize=(13, 3.2))
+ax[0].plot(traj.t, np.degrees(traj.theta))
+ax[0].set(xlabel="t [s]", ylabel="theta [deg]", title="wrist angle (FES step on FCR at t_on)")
+for m, n in enumerate(params.names):
+    ax[1].plot(traj.t, traj.a[:, m], label=n)
+    ax[2].plot(traj.t, traj.F[:, m], label=n)
+ax[1].set(xlabel="t [s]", ylabel="activation a", title="activation")
+ax[2].set(xlabel="t [s]", ylabel="force [N]", title="tendon force")
+ax[1].legend(fontsize=7)
+fig.tight_layout()
+print(f"angle before the step {np.degrees(float(traj.theta[0])):.2f} deg, at the end {np.degrees(float(traj.theta[-1])):.2f} deg")'''),
+    md("""## Answer
+
+* **Curves:** the active force–length curve is a Gaussian whose optimum moves to longer fibres at low
+  activation; the passive element (eq. 8, with the sign typo fixed) only pulls beyond l0; force–velocity
+  is Hill's hyperbola when shortening and saturates at 1.4 F0 when lengthening; the tendon is stiff
+  (≈ 3.3 % strain at F0).
+* **One muscle:** FCR's isometric moment grows with excitation and falls as the wrist flexes, because
+  its fibres shorten below the force–length optimum (l_m ≈ 0.7 at 0°, shorter in flexion); under an
+  isotonic load the fibre shortens fast at small loads and stops at the isometric force F0 (the
+  printed velocity at load 1 is 0).
+* **Whole wrist:** an FES step on the flexor channel flexes the wrist within ≈ 0.1–0.2 s (activation
+  rises with T_act = 10 ms, the tendon force builds up, the joint settles at a new equilibrium where
+  the extensors' passive and activated forces, the passive joint and FCR balance). The numbers printed
+  above give the angles before and after the step."""),
+]
+
+# -----------------------------------------------------------------------------------------
+NOTEBOOKS["02_equilibrium_and_stiffness_maps"] = [
+    md("""# 02 · Equilibrium and stiffness maps (paper Figs. 6–7)
+
+**Question.** For every FES co-activation (e_af, e_ae) ∈ [0, 1]², where does the wrist come to rest
+(θ*, Fig. 6), how stiff is it there (k_c, Fig. 7), and how does the muscles' stiffness k_c grow along
+the zero-torque curve C0 (the co-activations that hold the wrist at θ = 0)? Why is k_c(f0(u_c0))
+a *concave* function of the co-contraction level?"""),
+    code(SETUP),
+    code('''\
+from wristjax import equilibrium as weq
+from wristjax import sensitivity as ws
+n = 6 if QUICK else 21
+emap = weq.equilibrium_map(params, n=n)          # one compiled call over the n x n grid
+e = np.linspace(0.0, 1.0, n)
+print(emap.status_counts())'''),
+    code('''\
+u = np.linspace(0.0, 1.0, 5 if QUICK else 21)
+c0 = ws.zero_torque_stiffness(params, u)          # points of C0 at arc lengths u and k_c there
+k_simpl = weq.stiffness(params, 0.0, c0["e_af"], c0["e_ae"], variant="simplified")["k_c"]
+fig, ax = plt.subplots(1, 3, figsize=(14, 3.6))
+im = ax[0].pcolormesh(e, e, np.degrees(np.asarray(emap.theta)).T, cmap="RdBu_r", shading="nearest")
+ax[0].plot(c0["e_af"], c0["e_ae"], "k-", lw=2, label="zero-torque curve C0")
+fig.colorbar(im, ax=ax[0], label="theta* [deg] (+ flexion)")
+ax[0].set(xlabel="e_af (FCR)", ylabel="e_ae (ECRL + ECRB)", title="Fig. 6: equilibrium angle")
+ax[0].legend(fontsize=7)
+im = ax[1].pcolormesh(e, e, np.asarray(emap.k_c).T, shading="nearest")
+ax[1].plot(c0["e_af"], c0["e_ae"], "r-", lw=2)
+fig.colorbar(im, ax=ax[1], label="k_c [N m/rad]")
+ax[1].set(xlabel="e_af", ylabel="e_ae", title="Fig. 7: muscle stiffness k_c (red: C0)")
+ax[2].plot(u, c0["k_c"], "r-o", ms=3, label="full model (compliant tendon, reflex)")
+ax[2].plot(u, k_simpl, "g--", label="simplified (rigid tendon, no reflex)")
+ax[2].set(xlabel="u_c0 (arc length along C0)", ylabel="k_c(f0(u_c0)) [N m/rad]", title="stiffness along C0")
+ax[2].legend(fontsize=7)
+fig.tight_layout()
+slope = np.diff(c0["k_c"]) / np.diff(u)
+print("k_c along C0 [N m/rad]:", np.round(c0["k_c"], 3))
+print("slope first/last segment:", round(float(slope[0]), 3), round(float(slope[-1]), 3))
+print("simplified k_c along C0:", np.round(np.asarray(k_simpl), 3))'''),
+    md("""## Answer
+
+* **Fig. 6:** the equilibrium angle is a smooth saddle-free surface over the co-activation square:
+  more flexor drive flexes, more extensor drive extends, and the zero-torque curve C0 (black) runs
+  from near the origin (the passive muscles alone pull the wrist slightly into extension, so C0 starts
+  at a small e_af > 0 with e_ae = 0) towards the right edge, where the extensors (weaker moment arms
+  times force) can no longer balance FCR.
+* **Fig. 7:** k_c grows with both excitations; along C0 it rises from ≈ 0.3–0.4 N·m/rad at rest to
+  a few N·m/rad at full flexor drive (numbers printed above).
+* **Why concave:** the slope of k_c(f0(u_c0)) drops along the curve (printed first/last slopes). Each
+  muscle's stiffness is its fibre stiffness in series with the tendon. The fibre stiffness grows
+  roughly in proportion to activation, but the series tendon limits the sum (1/k = 1/k_fibre + 1/k_tendon),
+  so stiffness saturates as the fibres stiffen; in addition, the moment-arm term −F dr/dθ and the
+  fibres shortening further down the force–length curve under load reduce the gain at high force.
+  The simplified (rigid-tendon) model has no series compliance and its k_c along the same points is
+  much larger and closer to linear — the concavity is the tendon's doing."""),
+]
+
+# -----------------------------------------------------------------------------------------
+NOTEBOOKS["03_tremor_suppression"] = [
+    md("""# 03 · Tremor suppression by co-contraction (paper Fig. 5)
+
+**Question.** Under a sinusoidal tremor moment, how much does FES co-contraction on the zero-torque
+curve attenuate the oscillation — in the full model, in the simplified (rigid-tendon, no-reflex)
+model and in the reduced model of eqs. (13)–(14) — and where does the reduced model hold?"""),
+    code(SETUP),
+    code('''\
+dur, t_tr = (0.8, 0.4) if QUICK else (2.5, 1.0)
+res = wj.fig5_comparison(params, u_c0=0.5, amplitude=0.2, frequency=5.0, duration=dur, t_transient=t_tr,
+                         variants=("no_muscle", "full", "simplified", "reduced"))
+for line in res.summary_lines():
+    print(line)'''),
+    code('''\
+U = np.linspace(0.0, 1.0, 3 if QUICK else 11)
+fr = np.array([5.0]) if QUICK else np.array([3.0, 5.0, 8.0, 12.0])
+amap = wj.attenuation_map(params, u_c0=U, frequencies=fr, amplitude=0.2, variants=("full", "reduced"),
+                          duration=dur, t_transient=t_tr)
+fig, ax = plt.subplots(1, 2, figsize=(12, 3.6))
+for v, tr in res.trajectories.items():
+    ax[0].plot(tr.t, np.degrees(tr.theta), label=f"{v} (ratio {res.attenuation[v]:.2f})")
+ax[0].set(xlabel="t [s]", ylabel="theta [deg]", title="Fig. 5: tremor at u_c0 = 0.5, 5 Hz")
+ax[0].legend(fontsize=7)
+j5 = int(np.argmin(np.abs(fr - 5.0)))
+for v in amap.attenuation:
+    ax[1].plot(U, amap.attenuation[v][:, j5], "o-", ms=3, label=v)
+ax[1].set(xlabel="co-contraction level u_c0 (along C0)", ylabel="attenuation ratio (1 = none)",
+          title="attenuation at 5 Hz")
+ax[1].legend(fontsize=7)
+fig.tight_layout()
+print("attenuation ratio at 5 Hz, full   :", np.round(amap.attenuation["full"][:, j5], 3))
+print("attenuation ratio at 5 Hz, reduced:", np.round(amap.attenuation["reduced"][:, j5], 3))'''),
+    md("""## Answer
+
+* Co-contraction on C0 attenuates the tremor in every muscle model, and more co-contraction attenuates
+  more (the ratios printed above fall with u_c0).
+* The **full** model attenuates more than its static stiffness alone predicts: the muscles also damp
+  (force–velocity) and the reflex adds stiffness; the **simplified** model (rigid tendon) is much
+  stiffer still, so it overestimates the effect of a given co-activation.
+* The **reduced** model of eqs. (13)–(14) (J θ̈ = −M_p − k_c θ + M_e with k_c from the C0 curve) captures
+  the trend with co-contraction level but, having no muscle damping, misses the damping of the
+  full model: it is a stiffness-only model, good for the low-frequency trend, not for amplitudes near
+  the joint's resonance."""),
+]
+
+# -----------------------------------------------------------------------------------------
+NOTEBOOKS["04_fit_tremor_recording"] = [
+    md("""# 04 · Fitting a tremor recording
+
+**Question.** Given a shipped angular-rate recording (`tests/data/sinusoid_simplified.csv`: tremor plus a
+co-contraction step, synthetic, with sensor noise, bias and drift, generated from known parameters),
+can we recover the joint's inertia and damping with `wristjax.fit`, how uncertain are the estimates,
+and what can this recording *not* identify?"""),
+    code(SETUP),
+    code('''\
+import json
+data = Path(wj.__file__).resolve().parents[1] / "tests" / "data"
+rec = wj.load_recording(data / "sinusoid_simplified.csv")
+truth = json.loads((data / "truth.json").read_text())
+true_params = wj.load_params(data / truth["params"])
+print(rec.t.shape, "samples at", 1 / (rec.t[1] - rec.t[0]), "Hz;",
+      "true J =", float(true_params.joint.J), "true b_p =", float(true_params.joint.b_p))'''),
+    code('''\
+free = ["J", "b_p", "k_p", "tremor_amplitude", "bias"]
+res = wj.fit(rec, params, free=free, variant="simplified", method="lm", n_steps=4 if QUICK else 30)
+print(res.status, "-", res.message)
+print(res.table())
+print("unidentifiable combinations:", res.unidentifiable or "none")'''),
+    code('''\
+fig, ax = plt.subplots(1, 2, figsize=(12, 3.4))
+ax[0].plot(rec.t, rec.omega, ".", ms=2, color="0.6", label="recording")
+ax[0].plot(rec.t, res.model_rate[0], "r-", lw=1, label="fitted model")
+ax[0].set(xlabel="t [s]", ylabel="angular rate [rad/s]", title="fit")
+ax[0].legend(fontsize=7)
+im = ax[1].imshow(res.corr, vmin=-1, vmax=1, cmap="RdBu_r")
+ax[1].set_xticks(range(len(res.names)), res.names, rotation=45, ha="right")
+ax[1].set_yticks(range(len(res.names)), res.names)
+ax[1].set_title("correlation of the estimates")
+fig.colorbar(im, ax=ax[1])
+fig.tight_layout()
+for n, est, se in zip(res.names, res.estimates, res.stderr):
+    print(f"{n:>18s}: {est:.5g} ± {se:.2g}")'''),
+    md("""## Answer
+
+* With the full-size fit (30 Levenberg–Marquardt steps) the estimates of **J** and **b_p** come back
+  close to their true values (0.0035 kg·m², 0.03 N·m·s/rad; the table above prints estimate ±
+  standard error), with relative standard errors of a few percent: the tremor's amplitude and phase
+  at 5.3 Hz pin down the inertia and the damping.
+* **k_p** (the passive joint stiffness) is poorly identified from a recording around 5 Hz: at that
+  frequency the inertial term J ω² ≈ 3.9 N·m/rad dominates k_p ≈ 0.3 N·m/rad, so k_p has a large
+  standard error and correlates with J and the tremor amplitude (the correlation matrix).
+* The tremor amplitude and J are correlated too — the drive amplitude and the joint's impedance
+  trade off; only their ratio is well determined from one frequency. Co-contraction steps or several
+  co-contraction levels separate them (see notebook 05's Fisher-information comparison)."""),
+]
+
+# -----------------------------------------------------------------------------------------
+NOTEBOOKS["05_sensitivity"] = [
+    md("""# 05 · Sensitivity: which parameters drive joint impedance modulation?
+
+**Question.** Which subject-specific parameters mostly affect the muscles' stiffness k_c along the
+zero-torque curve (locally, by exact autodiff, and globally, by Sobol indices over the dossier's
+ranges), and which recording protocol identifies those impedance-relevant parameters best?"""),
+    code(SETUP),
+    code('''\
+from wristjax import sensitivity as ws
+if QUICK:
+    spec = ws.parameter_spec(params, ["F0", "l_ts", "eps0_se", "k_p"], per_muscle=True)
+    u = np.array([0.25, 0.75])
+else:
+    spec = ws.parameter_spec(params)               # every parameter of every muscle, geometry included
+    u = np.linspace(0.0, 1.0, 11)
+loc = ws.zero_torque_sensitivity(params, u, spec=spec)   # one compiled call: jacrev of nested solves
+rows = ws.ranked_table(loc, "k_c", top=10)
+print(ws.ranked_table_markdown(rows))
+fig = ws.plot_sensitivity_heatmap(loc, "k_c", top=10)'''),
+    code('''\
+names = ("F0", "l_ts", "eps0_se", "se_sh") if QUICK else ws.STATIC_GLOBAL_NAMES
+sob = ws.global_sensitivity(params, names=names, n_base=8 if QUICK else 256, n_boot=50 if QUICK else 300,
+                            u_c0=(0.5,) if QUICK else (0.25, 0.5, 0.75))
+for r in sob.ranking("k_c mean")[:5]:
+    print(f"{r['parameter']:>8s}: S1 = {r['S1']:.3f} {np.round(r['S1_ci'], 3)}, ST = {r['ST']:.3f} {np.round(r['ST_ci'], 3)}")
+fig = ws.plot_sobol(sob, "k_c mean")'''),
+    code('''\
+protocols = ws.tremor_protocols(params)
+fim = ws.fisher_information(params, protocols, window=0.1 if QUICK else 0.3,
+                            fields=ws.IMPEDANCE_FIELDS + (("k_rfs",) if QUICK else ("k_rfs", "v_sh", "T_act", "l_shft")))
+ranking = ws.compare_protocols(fim)
+for r in ranking:
+    print(f"{r['protocol']:>32s}: log det cov = {r['log_det']:8.2f}, mean log10 std = {r['mean_log10_std']:.2f}, "
+          f"identifiable directions = {r['n_identifiable']}")
+fig = ws.plot_fisher(fim)'''),
+    md("""## Answer
+
+* **Local (exact autodiff, along C0):** k_c is governed by the tendon and the force scale of the
+  muscles — the tendon slack lengths `l_ts`, the MoBL length offsets `lmt_coef[*,0]` (the same
+  geometric quantity: how far the fibres sit from their optimum), the tendon strain at F0 `eps0_se`,
+  and the strengths `F0`; the ranked table above lists the top ten with the arc length where each one
+  matters most (heat map: the sensitivities grow towards strong co-contraction).
+* **Global (Sobol, dossier ranges):** over the plausible ranges the variance of k_c along C0 is dominated
+  by the tendon compliance `eps0_se` and the strength scale `F0`, followed by `l_ts` and the
+  force–length width `l_sh` (first-order and total indices with 95 % bootstrap intervals above);
+  the spindle/reflex parameters barely matter at rest because the spindles are slack at u_h = 0.
+* **Identifiability (Fisher information of the angular-rate recording):** a tremor-only recording
+  informs the joint (J, b_p) but leaves the muscle parameters at their prior; adding co-contraction makes
+  the muscles' stiffness visible, and recordings at **several co-contraction levels** (or a staircase)
+  give the smallest joint uncertainty (log det) for the impedance-relevant parameters — the protocol
+  ranking is printed above, best first."""),
+]
+
+
+def build(name, cells) -> nbformat.NotebookNode:
+    nb = nbformat.v4.new_notebook()
+    nb.cells = cells
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    nb.metadata["language_info"] = {"name": "python"}
+    for i, c in enumerate(nb.cells):  # deterministic ids: the committed files stay byte-identical
+        c["id"] = f"{name[:2]}-{i:02d}"
+    return nb
+
+
+def render(name) -> str:
+    return nbformat.writes(build(name, NOTEBOOKS[name]))
+
+
+def main(argv=None) -> int:
+    check = "--check" in (argv or sys.argv[1:])
+    NB_DIR.mkdir(exist_ok=True)
+    stale = []
+    for name in NOTEBOOKS:
+        path = NB_DIR / f"{name}.ipynb"
+        text = render(name)
+        if check:
+            if not path.exists() or path.read_text() != text:
+                stale.append(path.name)
+        else:
+            path.write_text(text)
+            print(f"wrote {path.relative_to(ROOT)}")
+    if stale:
+        print("out of date (run python scripts/make_notebooks.py):", ", ".join(stale))
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
