@@ -284,6 +284,14 @@ class FitProblem:
     residuals: Callable = None
     res_jac: Callable = None
     loss: Callable = None
+    _steps: dict = field(default_factory=dict, repr=False)
+
+    def cached_step(self, key, build):
+        """The jitted optimiser step for ``key`` (built once per problem, so repeated fits reuse it)."""
+        key = key + (id(self.res_jac),)
+        if key not in self._steps:
+            self._steps[key] = build()
+        return self._steps[key]
 
     @property
     def z0(self) -> np.ndarray:
@@ -655,7 +663,7 @@ def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds
             z_new = jnp.where(ok, optax.apply_updates(z, upd), z)
             return z_new, where_tree(ok, new_state, state), val, ok, r, J
 
-        step_b = jax.jit(jax.vmap(step))
+        step_b = prob.cached_step((method, grad_mode, float(learning_rate)), lambda: jax.jit(jax.vmap(step)))
         state = jax.vmap(opt.init)(Z)
 
         def evaluate(zs):  # residuals and Jacobian at a batch of points, same compiled step
@@ -677,7 +685,7 @@ def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds
             z_next = jnp.where(active, z_cur + delta, z_cur)
             return (z_cur, r_cur, J_cur, f_new, lam, z_next), f, acc, ok, r, J
 
-        step_b = jax.jit(jax.vmap(step))
+        step_b = prob.cached_step(("lm", grad_mode), lambda: jax.jit(jax.vmap(step)))
         state = (Z, jnp.zeros((n_restarts, K), dtype), jnp.zeros((n_restarts, K, P), dtype),
                  jnp.full((n_restarts,), jnp.inf, dtype), jnp.full((n_restarts,), 1e-3, dtype), Z)
 
