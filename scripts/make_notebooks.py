@@ -144,13 +144,15 @@ a *concave* function of the co-contraction level?"""),
     code('''\
 from wristjax import equilibrium as weq
 from wristjax import sensitivity as ws
+# quick mode (the default test run) swaps in the simplified model to keep compilation short
+VARIANT = "simplified" if QUICK else "full"
 n = 6 if QUICK else 21
-emap = weq.equilibrium_map(params, n=n)          # one compiled call over the n x n grid
+emap = weq.equilibrium_map(params, n=n, variant=VARIANT)   # one compiled call over the n x n grid
 e = np.linspace(0.0, 1.0, n)
 print(emap.status_counts())'''),
     code('''\
 u = np.linspace(0.0, 1.0, 5 if QUICK else 21)
-c0 = ws.zero_torque_stiffness(params, u)          # points of C0 at arc lengths u and k_c there
+c0 = ws.zero_torque_stiffness(params, u, variant=VARIANT)   # points of C0 at arc lengths u and k_c there
 k_simpl = weq.stiffness(params, 0.0, c0["e_af"], c0["e_ae"], variant="simplified")["k_c"]
 fig, ax = plt.subplots(1, 3, figsize=(14, 3.6))
 im = ax[0].pcolormesh(e, e, np.degrees(np.asarray(emap.theta)).T, cmap="RdBu_r", shading="nearest")
@@ -162,7 +164,7 @@ im = ax[1].pcolormesh(e, e, np.asarray(emap.k_c).T, shading="nearest")
 ax[1].plot(c0["e_af"], c0["e_ae"], "r-", lw=2)
 fig.colorbar(im, ax=ax[1], label="k_c [N m/rad]")
 ax[1].set(xlabel="e_af", ylabel="e_ae", title="Fig. 7: muscle stiffness k_c (red: C0)")
-ax[2].plot(u, c0["k_c"], "r-o", ms=3, label="full model (compliant tendon, reflex)")
+ax[2].plot(u, c0["k_c"], "r-o", ms=3, label=f"{VARIANT} model" + (" (compliant tendon, reflex)" if VARIANT == "full" else ""))
 ax[2].plot(u, k_simpl, "g--", label="simplified (rigid tendon, no reflex)")
 ax[2].set(xlabel="u_c0 (arc length along C0)", ylabel="k_c(f0(u_c0)) [N m/rad]", title="stiffness along C0")
 ax[2].legend(fontsize=7)
@@ -296,27 +298,29 @@ ranges), and which recording protocol identifies those impedance-relevant parame
     code(SETUP),
     code('''\
 from wristjax import sensitivity as ws
+# quick mode (the default test run) swaps in the simplified model to keep compilation short
+VARIANT = "simplified" if QUICK else "full"
 if QUICK:
     spec = ws.parameter_spec(params, ["F0", "l_ts", "eps0_se", "k_p"], per_muscle=True)
     u = np.array([0.25, 0.75])
 else:
     spec = ws.parameter_spec(params)               # every parameter of every muscle, geometry included
     u = np.linspace(0.0, 1.0, 11)
-loc = ws.zero_torque_sensitivity(params, u, spec=spec)   # one compiled call: jacrev of nested solves
+loc = ws.zero_torque_sensitivity(params, u, spec=spec, variant=VARIANT)   # one compiled call (jacrev)
 rows = ws.ranked_table(loc, "k_c", top=10)
 print(ws.ranked_table_markdown(rows))
 fig = ws.plot_sensitivity_heatmap(loc, "k_c", top=10)'''),
     code('''\
 names = ("F0", "l_ts", "eps0_se", "se_sh") if QUICK else ws.STATIC_GLOBAL_NAMES
 sob = ws.global_sensitivity(params, names=names, n_base=8 if QUICK else 256, n_boot=50 if QUICK else 300,
-                            u_c0=(0.5,) if QUICK else (0.25, 0.5, 0.75))
+                            u_c0=(0.5,) if QUICK else (0.25, 0.5, 0.75), variant=VARIANT)
 for r in sob.ranking("k_c mean")[:5]:
     print(f"{r['parameter']:>8s}: S1 = {r['S1']:.3f} {np.round(r['S1_ci'], 3)}, ST = {r['ST']:.3f} {np.round(r['ST_ci'], 3)}")
 fig = ws.plot_sobol(sob, "k_c mean")'''),
     code('''\
-protocols = ws.tremor_protocols(params)
-fim = ws.fisher_information(params, protocols, window=0.1 if QUICK else 0.3,
-                            fields=ws.IMPEDANCE_FIELDS + (("k_rfs",) if QUICK else ("k_rfs", "v_sh", "T_act", "l_shft")))
+protocols = ws.tremor_protocols(params, variant=VARIANT)
+fim = ws.fisher_information(params, protocols, window=0.1 if QUICK else 0.3, variant=VARIANT,
+                            fields=ws.IMPEDANCE_FIELDS if QUICK else ws.FIM_FIELDS)
 ranking = ws.compare_protocols(fim)
 for r in ranking:
     print(f"{r['protocol']:>32s}: log det cov = {r['log_det']:8.2f}, mean log10 std = {r['mean_log10_std']:.2f}, "

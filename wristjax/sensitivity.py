@@ -93,6 +93,7 @@ __all__ = [
     "fisher_information",
     "compare_protocols",
     "plot_fisher",
+    "run_study",
 ]
 
 EXCLUDED_FIELDS = ("tau_d", "theta_min", "theta_max")
@@ -965,7 +966,7 @@ class Protocol:
     end: np.ndarray
 
 
-def tremor_protocols(params: Params, *, levels=(0.25, 0.5, 0.75), step_level: float = 0.5):
+def tremor_protocols(params: Params, *, levels=(0.25, 0.5, 0.75), step_level: float = 0.5, variant: str = "full"):
     """The protocols compared by :func:`compare_protocols` (3 windows each).
 
     * ``tremor only``: no co-contraction (three windows at rest);
@@ -974,9 +975,9 @@ def tremor_protocols(params: Params, *, levels=(0.25, 0.5, 0.75), step_level: fl
     * ``several co-contraction levels``: constant co-contraction at f0(u) for u in ``levels``;
     * ``co-contraction staircase``: steps 0 -> f0(levels[0]) -> f0(levels[1]) -> f0(levels[2]).
 
-    Levels are arc lengths on the zero-torque curve (so the wrist stays near θ = 0).
+    Levels are arc lengths on the zero-torque curve of ``variant`` (so the wrist stays near θ = 0).
     """
-    L = zero_torque_points(params, list(levels) + [step_level])
+    L = zero_torque_points(params, list(levels) + [step_level], variant=variant)
     z = np.zeros((3, 2))
     s = np.repeat(L[3:4], 3, 0)
     return [Protocol("tremor only", z, z), Protocol("tremor + co-contraction step", z, s),
@@ -984,8 +985,9 @@ def tremor_protocols(params: Params, *, levels=(0.25, 0.5, 0.75), step_level: fl
             Protocol("co-contraction staircase", np.concatenate([z[:1], L[:2]]), L[:3])]
 
 
-@partial(jax.jit, static_argnames=("spec", "window", "dt", "save_every", "n_buffer", "mode"))
-def _rate_jacobian(params, start, end, t_step, amplitude, frequency, spec, window, dt, save_every, n_buffer, mode):
+@partial(jax.jit, static_argnames=("spec", "window", "dt", "save_every", "n_buffer", "mode", "variant"))
+def _rate_jacobian(params, start, end, t_step, amplitude, frequency, spec, window, dt, save_every, n_buffer, mode,
+                   variant="full"):
     from .inputs import make_inputs, sinusoid  # noqa: PLC0415
     from .simulate import simulate  # noqa: PLC0415
 
@@ -994,7 +996,8 @@ def _rate_jacobian(params, start, end, t_step, amplitude, frequency, spec, windo
         ef = _step_signal(window, s[0], e[0], t_step)
         ee = _step_signal(window, s[1], e[1], t_step)
         inp = make_inputs(p.n_muscles, e_af=ef, e_ae=ee, M_e=sinusoid(amplitude, frequency))
-        return simulate(p, inp, duration=window, dt=dt, save_every=save_every, n_buffer=n_buffer).omega
+        return simulate(p, inp, duration=window, dt=dt, save_every=save_every, n_buffer=n_buffer,
+                        variant=variant).omega
 
     z0 = jnp.zeros(len(spec), start.dtype)
     jac = jax.jacfwd if mode == "fwd" else jax.jacrev
@@ -1058,7 +1061,7 @@ class FisherResult:
 def fisher_information(params: Params, protocols, *, fields=FIM_FIELDS, window: float = 0.3,
                        t_step: float = 0.1, amplitude: float = 0.2, frequency: float = 5.0,
                        sampling_rate: float = 200.0, noise_std: float = 0.02, prior_std: float = 1.0,
-                       threshold: float = 0.1, dt: float = 2e-4, mode: str = "fwd"):
+                       threshold: float = 0.1, dt: float = 2e-4, mode: str = "fwd", variant: str = "full"):
     """Fisher information of angular-rate recordings under each protocol, in one call.
 
     The measurement is ω(t) (the paper's angular-rate sensor) sampled at
@@ -1077,7 +1080,8 @@ def fisher_information(params: Params, protocols, *, fields=FIM_FIELDS, window: 
         window, t_step [s]; amplitude [N·m], frequency [Hz] of the tremor moment;
         sampling_rate [Hz] (must divide 1/dt); noise_std [rad/s]; prior_std: std of the
         weak log-normal prior used for the bounds; threshold: rel. std below which an
-        eigen-direction counts as identifiable; dt [s]; mode: "fwd" or "rev".
+        eigen-direction counts as identifiable; dt [s]; mode: "fwd" or "rev";
+        variant: model variant simulated ("full" or "simplified").
 
     Returns:
         list of :class:`FisherResult`, one per protocol.
@@ -1091,6 +1095,8 @@ def fisher_information(params: Params, protocols, *, fields=FIM_FIELDS, window: 
         raise ValueError("noise_std and prior_std must be > 0")
     if not protocols:
         raise ValueError("protocols must be a non-empty list")
+    if mode not in ("fwd", "rev"):
+        raise ValueError(f"mode must be 'fwd' or 'rev', got {mode!r}")
     W = len(protocols[0].start)
     if any(len(p.start) != W or len(p.end) != W for p in protocols):
         raise ValueError("protocols: every protocol must have the same number of windows")
@@ -1100,7 +1106,8 @@ def fisher_information(params: Params, protocols, *, fields=FIM_FIELDS, window: 
     end = jnp.asarray(np.concatenate([p.end for p in protocols]), dtype)
     nb = int(delay_steps(params, dt).max())
     _, J = _rate_jacobian(params, start, end, jnp.asarray(t_step, dtype), jnp.asarray(amplitude, dtype),
-                          jnp.asarray(frequency, dtype), spec, float(window), float(dt), int(round(se)), nb, mode)
+                          jnp.asarray(frequency, dtype), spec, float(window), float(dt), int(round(se)), nb, mode,
+                          _check_static_variant(variant))
     J = np.asarray(J)[:, 1:, :]  # (n_windows, T, P); drop t = 0 (no information: ω(0) = 0)
     if not np.all(np.isfinite(J)):
         raise FloatingPointError("fisher_information: non-finite trajectory sensitivities")
@@ -1162,3 +1169,121 @@ def plot_fisher(results, impedance=IMPEDANCE_FIELDS):
     a2.axhline(results[0].prior_std, color="k", ls=":", lw=0.8)
     fig.tight_layout()
     return fig
+
+
+# ---------------------------------------------------------------------------------------
+# the whole study (the `wristjax run` stage and the issue's numbers)
+# ---------------------------------------------------------------------------------------
+def run_study(params: Params, out_dir, *, quick: bool = False, parts=("local", "global", "attenuation", "fisher"),
+              log=print) -> list[str]:
+    """Run the sensitivity studies and write tables, figures and a JSON summary to ``out_dir``.
+
+    Full size: local sensitivities of k_c along C0 (11 points, every parameter of every
+    muscle incl. geometry) and on a 7 x 7 co-activation grid, Sobol indices
+    (N = 256 over :data:`STATIC_GLOBAL_NAMES`), attenuation sensitivities at
+    u_c0 = 0.25, 0.5, 0.75 and the Fisher-information protocol comparison.
+    ``quick=True`` shrinks every study to smoke-test size.
+
+    Returns:
+        summary lines (top five parameters for k_c, protocol ranking).
+    """
+    import time  # noqa: PLC0415
+    from pathlib import Path  # noqa: PLC0415
+
+    from .io import save_figure, write_csv, write_json  # noqa: PLC0415
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    summary, js = [], {}
+
+    def rows_json(rows):
+        return [dict(r) for r in rows]
+
+    if "local" in parts:
+        t0 = time.time()
+        u = np.linspace(0.0, 1.0, 3 if quick else 11)
+        spec = parameter_spec(params, ["F0", "l_ts", "eps0_se", "k_p"]) if quick else parameter_spec(params)
+        loc = zero_torque_sensitivity(params, u, spec=spec)
+        rows = ranked_table(loc, "k_c", top=10)
+        (out / "local_kc_c0.md").write_text(ranked_table_markdown(rows) + "\n")
+        save_figure(plot_sensitivity_heatmap(loc, "k_c", top=12), out / "local_kc_c0.png")
+        write_csv(out / "local_kc_c0.csv", {"u_c0": np.repeat(u, len(spec)),
+                                             "param_index": np.tile(np.arange(len(spec)), len(u)),
+                                             "S": loc.S[:, 1, :], "p_dy_dp": loc.dy_dlogp[:, 1, :]},
+                  header_comment="normalised sensitivity of k_c along C0; parameter labels in local_labels.json")
+        write_json(out / "local_labels.json", list(spec.labels))
+        js["local_kc_c0"] = rows_json(rows)
+        js["kc_c0"] = dict(u_c0=u.tolist(), k_c=loc.values[:, 1].tolist(), e_af=loc.points[:, 0].tolist(),
+                           e_ae=loc.points[:, 1].tolist())
+        summary.append("local k_c along C0, top five: " + ", ".join(
+            f"{r['parameter']} (RMS S = {r['rms']:.2f})" for r in rows[:5]))
+        # shared-field view: one handle per field (all muscles together), no geometry
+        sspec = parameter_spec(params, ["F0", "l_ts", "eps0_se"], per_muscle=False) if quick else \
+            parameter_spec(params, per_muscle=False, geometry=False)
+        sloc = zero_torque_sensitivity(params, u, spec=sspec)
+        srows = ranked_table(sloc, "k_c", top=10)
+        (out / "local_kc_c0_shared.md").write_text(ranked_table_markdown(srows) + "\n")
+        js["local_kc_c0_shared"] = rows_json(srows)
+        summary.append("local k_c along C0 (fields shared by all muscles), top five: " + ", ".join(
+            f"{r['parameter']} ({r['rms']:.2f})" for r in srows[:5]))
+        n = 3 if quick else 7
+        e = np.linspace(0.05, 0.95, n)
+        grid = np.stack(np.meshgrid(e, e, indexing="ij"), -1).reshape(-1, 2)
+        g = local_sensitivity(params, grid, spec=sspec)
+        grows = ranked_table(g, "k_c", top=8)
+        (out / "local_kc_grid.md").write_text(ranked_table_markdown(grows) + "\n")
+        save_figure(plot_sensitivity_heatmap(g, "k_c", top=8, grid_shape=(n, n)), out / "local_kc_grid.png")
+        save_figure(plot_sensitivity_heatmap(g, "theta", top=8, grid_shape=(n, n), normalised=False),
+                    out / "local_theta_grid.png")
+        js["local_kc_grid"] = rows_json(grows)
+        js["local_theta_grid"] = rows_json(ranked_table(g, "theta", top=8, normalised=False))
+        log(f"local sensitivity done in {time.time() - t0:.1f} s")
+
+    if "global" in parts:
+        t0 = time.time()
+        names = ("F0", "l_ts", "eps0_se", "se_sh") if quick else STATIC_GLOBAL_NAMES
+        sob = global_sensitivity(params, names=names, n_base=8 if quick else 256, n_boot=50 if quick else 500)
+        for q, o in enumerate(sob.outputs):
+            save_figure(plot_sobol(sob, q), out / f"sobol_{q}.png")
+        js["sobol"] = {o: sob.ranking(o) for o in sob.outputs}
+        js["sobol_meta"] = dict(n_base=sob.n_base, n_eval=sob.n_eval, n_dropped=sob.n_dropped,
+                                mean=sob.mean.tolist(), var=sob.var.tolist())
+        top = sob.ranking("k_c mean")[:5]
+        summary.append(f"global (Sobol, N = {sob.n_base}, {sob.n_eval} evaluations) k_c mean along C0, top five by "
+                       "ST: " + ", ".join(f"{r['parameter']} (ST = {r['ST']:.2f} [{r['ST_ci'][0]:.2f}, "
+                                          f"{r['ST_ci'][1]:.2f}], S1 = {r['S1']:.2f})" for r in top))
+        log(f"global sensitivity done in {time.time() - t0:.1f} s")
+
+    if "attenuation" in parts:
+        t0 = time.time()
+        skip = {"i_rh", "p_ch", "x_mid", "x_slope", "k_ea_rise", "T_ea_rise", "k_ea_fall", "T_ea_fall"}
+        fields = ["F0", "l_ts", "J", "b_p"] if quick else [
+            f for f in MUSCLE_FIELDS + JOINT_FIELDS if f not in EXCLUDED_FIELDS and f not in skip and f != "lmt_coef"]
+        aspec = parameter_spec(params, fields, per_muscle=False)
+        att = attenuation_sensitivity(params, (0.5,) if quick else (0.25, 0.5, 0.75), spec=aspec,
+                                      duration=0.6 if quick else 1.5, t_transient=0.3 if quick else 0.9)
+        arows = ranked_table(att, "attenuation", top=10)
+        (out / "attenuation.md").write_text(ranked_table_markdown(arows) + "\n")
+        save_figure(plot_sensitivity_heatmap(att, "attenuation", top=10), out / "attenuation.png")
+        js["attenuation"] = dict(values=att.values[:, 0].tolist(), u_c0=list(att.u_c0), top=rows_json(arows))
+        summary.append("attenuation ratio along C0: " + ", ".join(f"{v:.3f}" for v in att.values[:, 0])
+                       + "; top five: " + ", ".join(f"{r['parameter']} ({r['rms']:.2f})" for r in arows[:5]))
+        log(f"attenuation sensitivity done in {time.time() - t0:.1f} s")
+
+    if "fisher" in parts:
+        t0 = time.time()
+        fields = IMPEDANCE_FIELDS + ("k_rfs",) if quick else FIM_FIELDS
+        fim = fisher_information(params, tremor_protocols(params), fields=fields, window=0.1 if quick else 0.3)
+        ranking = compare_protocols(fim)
+        save_figure(plot_fisher(fim), out / "fisher.png")
+        js["fisher"] = ranking
+        js["fisher_eigen"] = {r.name: dict(eigvals=r.eigvals.tolist(), rel_std=dict(zip(r.labels, r.rel_std.tolist())),
+                                           top_direction=dict(zip(r.labels, r.eigvecs[:, 0].tolist())))
+                              for r in fim}
+        summary.append("protocols, best first (log det of the impedance parameters' covariance): " + "; ".join(
+            f"{r['protocol']} ({r['log_det']:.1f}, {r['n_identifiable']} identifiable directions)" for r in ranking))
+        log(f"Fisher information done in {time.time() - t0:.1f} s")
+
+    js["summary"] = summary
+    write_json(out / "summary.json", js)
+    return summary
