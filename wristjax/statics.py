@@ -63,7 +63,7 @@ def release_equilibrium(params, e_a, u_h, M_e=0.0, variant="full", n_scan: int =
         unbalanced net moment there.
     """
     f = NET_MOMENT[variant]
-    args = (params, e_a, u_h, jnp.asarray(M_e, dtype=jnp.result_type(float)))
+    args = (params, e_a, u_h, jnp.asarray(M_e, dtype=jnp.result_type(params.joint.theta_max)))
     jp = params.joint
     dtype = jnp.result_type(jp.theta_max)
     # one batched evaluation on a grid over the whole range, with 0 in the middle
