@@ -211,6 +211,10 @@ def run(quick: bool = True) -> dict:
     from wristjax.model import channel_to_muscles, net_moment_static
     from wristjax.statics import release_equilibrium
 
+    from wristjax.simulate import delay_steps
+
+    from wristjax.equilibrium import equilibrium_map
+
     from ._shared import map_fn
     from ._timing import time_jax
 
@@ -229,6 +233,8 @@ def run(quick: bool = True) -> dict:
     mine = hlo_flops(compiled.as_text())
     t_map = time_jax(compiled, p64, repeats=reps)
     t_map["compile_s"] = compile_map
+    eq64 = t_map["out"]
+    th_map = np.asarray(eq64.theta)
     peak = cpu_peak_flops(64)
     achieved = mine["flops"] / t_map["run_s"]
     timings[f"map_{n}x{n}_f64"] = dict(compile_s=t_map["compile_s"], run_s=t_map["run_s"], n=n * n,
@@ -260,83 +266,108 @@ def run(quick: bool = True) -> dict:
     checks["hlo_counter_vs_xla_loop_free"] = float(lf_m / lf_x) if lf_x else float("nan")
 
     # ---------------- 2. hot path before / after ----------------
-    lv = jnp.linspace(0.0, 1.0, n)
-    EF, EE = jnp.meshgrid(lv, lv, indexing="ij")
+    try:
+        lv = jnp.linspace(0.0, 1.0, n)
+        EF, EE = jnp.meshgrid(lv, lv, indexing="ij")
 
-    def naive(p):
-        def one(a, b):
-            e = channel_to_muscles(p, jnp.stack([a, b]))
-            u = jnp.zeros(p.n_muscles)
-            th, res, st = release_equilibrium(p, e, u)
-            k = -jax.grad(lambda t: net_moment_static(p, t, e, u))(th)
-            return th, k, st
+        def naive(p):
+            def one(a, b):
+                e = channel_to_muscles(p, jnp.stack([a, b]))
+                u = jnp.zeros(p.n_muscles)
+                th, res, st = release_equilibrium(p, e, u)
+                k = -jax.grad(lambda t: net_moment_static(p, t, e, u))(th)
+                return th, k, st
 
-        return jax.vmap(one)(EF.reshape(-1), EE.reshape(-1))
+            return jax.vmap(one)(EF.reshape(-1), EE.reshape(-1))
 
-    t0 = time.perf_counter()
-    c_naive = jax.jit(naive).lower(p64).compile()
-    compile_naive = time.perf_counter() - t0
-    f_naive = hlo_flops(c_naive.as_text())
-    t_naive = time_jax(c_naive, p64, repeats=reps)
-    t_naive["compile_s"] = compile_naive
-    th_naive = np.asarray(t_naive["out"][0]).reshape(n, n)
-    eq64 = t_map["out"]
-    th_map = np.asarray(eq64.theta)
-    timings[f"map_{n}x{n}_before_vmap_release"] = dict(
-        compile_s=t_naive["compile_s"], run_s=t_naive["run_s"], n=n * n, per_item_s=t_naive["run_s"] / n ** 2,
-        repeats=reps, note="before: vmap(release_equilibrium) + grad stiffness")
-    ratios["map_before_over_after_time"] = t_naive["run_s"] / t_map["run_s"]
-    checks["map_before_flops_hlo_count"] = f_naive["flops"]
-    checks["map_before_over_after_flops"] = f_naive["flops"] / mine["flops"]
-    ok = np.asarray(eq64.status) == 0
-    checks["map_before_vs_after_max_abs_theta_diff_rad"] = float(np.max(np.abs(th_naive - th_map)[ok])) if ok.any() \
-        else float("nan")
+        t0 = time.perf_counter()
+        c_naive = jax.jit(naive).lower(p64).compile()
+        compile_naive = time.perf_counter() - t0
+        f_naive = hlo_flops(c_naive.as_text())
+        t_naive = time_jax(c_naive, p64, repeats=reps)
+        t_naive["compile_s"] = compile_naive
+        th_naive = np.asarray(t_naive["out"][0]).reshape(n, n)
+        timings[f"map_{n}x{n}_before_vmap_release"] = dict(
+            compile_s=t_naive["compile_s"], run_s=t_naive["run_s"], n=n * n, per_item_s=t_naive["run_s"] / n ** 2,
+            repeats=reps, note="before: vmap(release_equilibrium) + grad stiffness")
+        ratios["map_before_over_after_time"] = t_naive["run_s"] / t_map["run_s"]
+        checks["map_before_flops_hlo_count"] = f_naive["flops"]
+        checks["map_before_over_after_flops"] = f_naive["flops"] / mine["flops"]
+        ok = np.asarray(eq64.status) == 0
+        checks["map_before_vs_after_max_abs_theta_diff_rad"] = float(np.max(np.abs(th_naive - th_map)[ok])) if ok.any() \
+            else float("nan")
+        # fewer polish iterations: what the default n_polish = 3 buys
+        fp2 = jax.jit(lambda p: equilibrium_map(p, n, n_polish=2))
+        t_p2 = time_jax(fp2, p64, repeats=reps)
+        eqp2 = t_p2["out"]
+        timings[f"map_{n}x{n}_n_polish_2"] = dict(compile_s=t_p2["compile_s"], run_s=t_p2["run_s"], n=n * n,
+                                                  per_item_s=t_p2["run_s"] / n ** 2, repeats=reps,
+                                                  note="equilibrium_map(n_polish=2) instead of the default 3")
+        ratios["map_n_polish_3_over_2_time"] = t_map["run_s"] / t_p2["run_s"]
+        checks["map_n_polish_2_max_abs_theta_diff_rad"] = float(np.max(np.abs(np.asarray(eqp2.theta) - th_map)[ok]))
+        checks["map_n_polish_2_max_residual_Nm"] = float(np.max(np.asarray(eqp2.residual)[ok]))
+        checks["map_n_polish_2_status_mismatches"] = int(np.sum(np.asarray(eqp2.status) != np.asarray(eq64.status)))
+    except Exception as exc:  # noqa: BLE001  (keep the other sections)
+        notes.append(f"hot path before/after failed: {type(exc).__name__}: {exc}")
 
     # ---------------- 3. precision: maps ----------------
-    t32 = time_jax(fmap, p32, repeats=reps)
-    eq32 = t32["out"]
-    timings[f"map_{n}x{n}_f32"] = dict(compile_s=t32["compile_s"], run_s=t32["run_s"], n=n * n,
-                                       per_item_s=t32["run_s"] / n ** 2, repeats=reps, note="float32 parameters")
-    both = (np.asarray(eq64.status) == 0) & (np.asarray(eq32.status) == 0)
-    ratios["map_f64_over_f32_time"] = t_map["run_s"] / t32["run_s"]
-    checks["map_f32_dtype"] = str(eq32.theta.dtype)
-    checks["map_f32_vs_f64_max_abs_theta_rad"] = float(np.max(np.abs(np.asarray(eq32.theta, float) - th_map)[both]))
-    checks["map_f32_vs_f64_max_abs_k_c_Nm_per_rad"] = float(
-        np.max(np.abs(np.asarray(eq32.k_c, float) - np.asarray(eq64.k_c))[both]))
-    checks["map_f32_vs_f64_max_rel_k_c"] = float(np.max(
-        (np.abs(np.asarray(eq32.k_c, float) - np.asarray(eq64.k_c)) / np.maximum(np.abs(np.asarray(eq64.k_c)), 1e-3))[
-            both]))
-    checks["map_f32_vs_f64_status_mismatches"] = int(np.sum(np.asarray(eq32.status) != np.asarray(eq64.status)))
-    checks["map_f32_any_nan"] = bool(np.isnan(np.asarray(eq32.theta)).any() or np.isnan(np.asarray(eq32.k_c)).any())
+    try:
+        t32 = time_jax(fmap, p32, repeats=reps)
+        eq32 = t32["out"]
+        timings[f"map_{n}x{n}_f32"] = dict(compile_s=t32["compile_s"], run_s=t32["run_s"], n=n * n,
+                                           per_item_s=t32["run_s"] / n ** 2, repeats=reps, note="float32 parameters")
+        # compare wherever float64 converged (float32 cannot reach the default residual tolerance
+        # tol = 1e-8 N·m, so its status flags are reported separately)
+        both = np.asarray(eq64.status) == 0
+        checks["map_f32_status_counts"] = {str(c): int(np.sum(np.asarray(eq32.status) == c)) for c in range(4)}
+        checks["map_f32_max_residual_Nm"] = float(np.nanmax(np.asarray(eq32.residual)[both]))
+        ratios["map_f64_over_f32_time"] = t_map["run_s"] / t32["run_s"]
+        checks["map_f32_dtype"] = str(eq32.theta.dtype)
+        checks["map_f32_vs_f64_max_abs_theta_rad"] = float(np.max(np.abs(np.asarray(eq32.theta, float) - th_map)[both]))
+        checks["map_f32_vs_f64_max_abs_k_c_Nm_per_rad"] = float(
+            np.max(np.abs(np.asarray(eq32.k_c, float) - np.asarray(eq64.k_c))[both]))
+        checks["map_f32_vs_f64_max_rel_k_c"] = float(np.max(
+            (np.abs(np.asarray(eq32.k_c, float) - np.asarray(eq64.k_c)) / np.maximum(np.abs(np.asarray(eq64.k_c)), 1e-3))[
+                both]))
+        checks["map_f32_vs_f64_status_mismatches"] = int(np.sum(np.asarray(eq32.status) != np.asarray(eq64.status)))
+        checks["map_f32_any_nan"] = bool(np.isnan(np.asarray(eq32.theta)).any() or np.isnan(np.asarray(eq32.k_c)).any())
+    except Exception as exc:  # noqa: BLE001  (keep the other sections)
+        notes.append(f"float32 map failed: {type(exc).__name__}: {exc}")
 
     # ---------------- 3. precision: tremor batch ----------------
-    B = 16 if quick else 256
-    dur = 0.5 if quick else 2.0
-    rng = np.random.default_rng(0)
-    cof = rng.uniform(0.05, 0.5, B)
-    coe = rng.uniform(0.05, 0.5, B)
-    frq = rng.uniform(3.0, 12.0, B)
-    ins = [wj.make_inputs(3, e_af=float(a), e_ae=float(b), M_e=wj.sinusoid(0.1, float(f)))
-           for a, b, f in zip(cof, coe, frq)]
-    batch64 = jax.tree.map(lambda *xs: jnp.stack(xs), *ins)
-    batch32 = _cast_inputs(batch64, jnp.float32)
+    try:
+        B = 16 if quick else 256
+        dur = 0.5 if quick else 2.0
+        rng = np.random.default_rng(0)
+        cof = rng.uniform(0.05, 0.5, B)
+        coe = rng.uniform(0.05, 0.5, B)
+        frq = rng.uniform(3.0, 12.0, B)
+        ins = [wj.make_inputs(3, e_af=float(a), e_ae=float(b), M_e=wj.sinusoid(0.1, float(f)))
+               for a, b, f in zip(cof, coe, frq)]
+        batch64 = jax.tree.map(lambda *xs: jnp.stack(xs), *ins)
+        batch32 = _cast_inputs(batch64, jnp.float32)
 
-    def trem(p, inp):
-        return jax.vmap(lambda i: wj.simulate(p, i, duration=dur, save_every=10).theta)(inp)
+        nbuf = int(delay_steps(p64, 2e-4).max())
 
-    ftrem = jax.jit(trem)
-    tt64 = time_jax(ftrem, p64, batch64, repeats=2)
-    tt32 = time_jax(ftrem, p32, batch32, repeats=2)
-    th64, th32 = np.asarray(tt64["out"]), np.asarray(tt32["out"])
-    for nm, tt in (("f64", tt64), ("f32", tt32)):
-        timings[f"tremor_batch_{B}_{nm}"] = dict(compile_s=tt["compile_s"], run_s=tt["run_s"], n=B,
-                                                 per_item_s=tt["run_s"] / B, repeats=2,
-                                                 note=f"{dur} s simulated each, dt = 0.2 ms, full model")
-    ratios["tremor_f64_over_f32_time"] = tt64["run_s"] / tt32["run_s"]
-    checks["tremor_f32_dtype"] = str(th32.dtype)
-    checks["tremor_f32_vs_f64_max_abs_theta_rad"] = float(np.nanmax(np.abs(th32.astype(float) - th64)))
-    checks["tremor_f32_any_nan"] = bool(np.isnan(th32).any())
-    checks["tremor_theta_range_rad"] = float(np.ptp(th64))
+        def trem(p, inp):
+            return jax.vmap(lambda i: wj.simulate(p, i, duration=dur, save_every=10, n_buffer=nbuf).theta)(inp)
+
+        ftrem = jax.jit(trem)
+        tt64 = time_jax(ftrem, p64, batch64, repeats=2)
+        tt32 = time_jax(ftrem, p32, batch32, repeats=2)
+        th64, th32 = np.asarray(tt64["out"]), np.asarray(tt32["out"])
+        for nm, tt in (("f64", tt64), ("f32", tt32)):
+            timings[f"tremor_batch_{B}_{nm}"] = dict(compile_s=tt["compile_s"], run_s=tt["run_s"], n=B,
+                                                     per_item_s=tt["run_s"] / B, repeats=2,
+                                                     note=f"{dur} s simulated each, dt = 0.2 ms, full model")
+        ratios["tremor_f64_over_f32_time"] = tt64["run_s"] / tt32["run_s"]
+        checks["tremor_f32_dtype"] = str(th32.dtype)
+        checks["tremor_f32_vs_f64_max_abs_theta_rad"] = float(np.nanmax(np.abs(th32.astype(float) - th64)))
+        checks["tremor_f32_any_nan"] = bool(np.isnan(th32).any())
+        checks["tremor_theta_range_rad"] = float(np.ptp(th64))
+    except Exception as exc:  # noqa: BLE001  (keep the other sections)
+        notes.append(f"float32 tremor failed: {type(exc).__name__}: {exc}")
+
     return dict(timings=timings, ratios=ratios, checks=checks, notes=notes)
 
 
