@@ -111,8 +111,9 @@ def run(quick: bool = False) -> dict:
     a, b, f = _batch_inputs(B)
     r = time_jax(fn, params, jnp.asarray(a), jnp.asarray(b), jnp.asarray(f), repeats=1, warmup=0)
     out["timings"][f"jax_full_default_batch{B}"] = dict(
-        compile_s=r["compile_s"] - r["run_s"], run_s=r["run_s"], repeats=1, n=B, per_item_s=r["run_s"] / B,
-        note="default parameters (delayed stretch reflex on)")
+        compile_s=0.0, run_s=r["run_s"], repeats=1, n=B, per_item_s=r["run_s"] / B,
+        note="default parameters (delayed stretch reflex on); same compiled function (parameters are an argument)")
+    out["ratios"][f"jax_default_batch{B}_sim_seconds_per_wall_second"] = B * duration / r["run_s"]
     # SciPy baseline, one at a time, on the first few points of the largest batch
     P = numpy_params(p_off)
     n_ref = 1 if quick else 2

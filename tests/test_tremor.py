@@ -145,6 +145,35 @@ def test_fes_tremor_pulses_gate_and_errors():
         T.fes_tremor_pulses(-1.0, duration=1.0)
 
 
+def test_random_tremor_drives_batched_simulations(params):
+    # a batch of random tremors (one per key) in one vmapped simulation equals the individual ones
+    kw = dict(duration=1.0, amplitude=0.2, frequency=5.0)
+    keys = jax.random.split(jax.random.PRNGKey(0), 3)
+
+    def run(k):
+        inp = wj.make_inputs(params.n_muscles, M_e=T.random_tremor(k, **kw))
+        return wj.simulate(params, inp, duration=1.0, variant="reduced", reduced_stiffness=1.0, save_every=10).theta
+
+    batched = jax.vmap(run)(keys)
+    np.testing.assert_allclose(np.asarray(batched[2]), np.asarray(run(keys[2])), rtol=0, atol=1e-14)
+    assert float(jnp.max(jnp.abs(batched[0] - batched[1]))) > 1e-4
+
+
+def test_fes_induced_tremor_oscillates_at_the_burst_frequency(params):
+    # Fig. 3 protocol on the simplified model: extensor bursts at 6 Hz make the wrist tremble at 6 Hz;
+    # adding FCR/ECR co-contraction reduces the angular-rate amplitude
+    f = 6.0
+    pulses = T.fes_tremor_pulses(f, duration=1.3, burst_amplitude=0.025)
+    out = []
+    for e in (0.0, 0.3):
+        inp = wj.make_inputs(params.n_muscles, e_af=e, e_ae=0.7 * e, pulses=pulses)
+        tr = wj.simulate(params, inp, duration=1.2, variant="simplified", save_every=5, theta0=0.0)
+        out.append(T.tremor_metrics(tr.t, tr.theta, tr.omega, f, t_start=0.4))
+    assert abs(float(out[0].dominant_frequency) - f) < 0.2
+    assert float(out[0].omega_amplitude) > 0.05
+    assert float(out[1].omega_amplitude) < 0.8 * float(out[0].omega_amplitude)
+
+
 # ---------------------------------------------------------------------------------------
 # linear check: the muscles replaced by a linear spring (reduced model), linear M_p
 # ---------------------------------------------------------------------------------------
