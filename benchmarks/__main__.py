@@ -265,12 +265,34 @@ def to_markdown(results: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+BEGIN, END = "<!-- latest:begin -->", "<!-- latest:end -->"
+
+
+def update_readme(path: Path, md: str) -> None:
+    """Replace the text between the ``latest`` markers of ``path`` (appended if absent)."""
+    text = path.read_text() if path.exists() else ""
+    body = md.replace("# Benchmark results", "### Latest recorded run", 1)
+    body = body.replace("\n## ", "\n#### ")
+    block = f"{BEGIN}\n{body}{END}"
+    if BEGIN in text and END in text:
+        a, b = text.index(BEGIN), text.index(END) + len(END)
+        text = text[:a] + block + text[b:]
+    else:
+        text = text.rstrip("\n") + "\n\n" + block + "\n"
+    from wristjax.io import atomic_path
+
+    with atomic_path(path) as tmp:
+        Path(tmp).write_text(text)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small sizes (about a minute per module)")
     ap.add_argument("--only", default="", help="comma-separated module names, e.g. bench_xla,bench_opensim")
     ap.add_argument("--out", default=str(HERE / "results"), help="output folder (default benchmarks/results)")
     ap.add_argument("--list", action="store_true", help="list the benchmark modules and exit")
+    ap.add_argument("--readme", action="store_true",
+                    help="also copy the tables into benchmarks/README.md between its 'latest' markers")
     args = ap.parse_args(argv)
     if args.list:
         print("\n".join(discover()))
@@ -289,6 +311,9 @@ def main(argv=None) -> int:
     with atomic_path(out_dir / "latest.md") as tmp:
         Path(tmp).write_text(to_markdown(results))
     print(f"[benchmarks] wrote {out_dir / 'latest.json'} and {out_dir / 'latest.md'}")
+    if args.readme:
+        update_readme(HERE / "README.md", to_markdown(results))
+        print(f"[benchmarks] updated {HERE / 'README.md'}")
     errors = [n for n, r in results["modules"].items() if "error" in r]
     return 1 if errors else 0
 

@@ -79,3 +79,14 @@ def test_discovery_and_markdown(tmp_path):
     json.dumps(res)  # serialisable
     figs = suite.plot_scaling(res["scaling_series"], tmp_path)
     assert len(figs) == 1 and (tmp_path / "scaling_batch.png").exists()
+
+
+def test_update_readme_replaces_only_the_marked_block(tmp_path):
+    p = tmp_path / "README.md"
+    p.write_text("# title\n\nkept text\n")
+    suite.update_readme(p, "# Benchmark results\n\nfirst\n\n## Timings\n\nx\n")
+    suite.update_readme(p, "# Benchmark results\n\nsecond\n\n## Timings\n\ny\n")
+    text = p.read_text()
+    assert text.startswith("# title\n\nkept text\n")
+    assert "second" in text and "first" not in text and text.count(suite.BEGIN) == 1
+    assert "#### Timings" in text
