@@ -104,7 +104,8 @@ t_on = 0.1 if QUICK else 0.3
 ts = np.linspace(0.0, T, int(round(T / 0.01)) + 1)
 step = np.where(ts >= t_on, 0.3, 0.05)
 inputs = wj.make_inputs(params.n_muscles, e_af=wj.sampled(ts, step, hold=True), e_ae=0.05)
-traj = wj.simulate(params, inputs, duration=T, save_every=10)
+# quick mode (the default test run) simulates the simplified model: it compiles much faster
+traj = wj.simulate(params, inputs, duration=T, save_every=10, variant="simplified" if QUICK else "full")
 fig, ax = plt.subplots(1, 3, figsize=(13, 3.2))
 ax[0].plot(traj.t, np.degrees(traj.theta))
 ax[0].set(xlabel="t [s]", ylabel="theta [deg]", title="wrist angle (FES step on FCR at t_on)")

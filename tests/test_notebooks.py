@@ -47,7 +47,7 @@ def test_notebooks_in_sync_and_stripped():
 
 def _execute(name, quick: bool, timeout: int):
     nb = nbformat.read(NB_DIR / f"{name}.ipynb", as_version=4)
-    env_keys = {"WRISTJAX_NOTEBOOK_QUICK": "1" if quick else "0", "MPLBACKEND": "module:matplotlib_inline.backend_inline"}
+    env_keys = {"WRISTJAX_NOTEBOOK_QUICK": "1" if quick else "0", "MPLBACKEND": "inline"}
     old = {k: os.environ.get(k) for k in env_keys}
     os.environ.update(env_keys)  # the kernel inherits the environment
     try:

@@ -1015,7 +1015,8 @@ def _step_signal(window, start, end, t_step):
     tg = jnp.arange(n, dtype=jnp.result_type(start)) * _RAMP
     v = jnp.where(tg <= t_step + 1e-12, start, end)[:, None]
     z = jnp.zeros((0, 1), v.dtype)
-    return Signal(jnp.zeros((1,), v.dtype), z, z, z, v, jnp.asarray(0.0, v.dtype), jnp.asarray(_RAMP, v.dtype))
+    # t0 and dt_s stay concrete (numpy): make_inputs compares the two channels' grids in Python
+    return Signal(jnp.zeros((1,), v.dtype), z, z, z, v, np.asarray(0.0), np.asarray(_RAMP))
 
 
 @dataclass(frozen=True)
