@@ -277,7 +277,7 @@ def test_full_model_kc_sensitivity_matches_fd_and_equilibrium(params):
 @pytest.mark.slow
 def test_fisher_information_window_ad_matches_fd(params):
     pr = ws.tremor_protocols(params)[:2]
-    pr = [ws.Protocol(p.name, p.start[:1], p.end[:1]) for p in pr]
+    pr = [ws.FisherProtocol(p.name, p.start[:1], p.end[:1]) for p in pr]
     fields = ("F0", "J", "b_p")
     res = ws.fisher_information(params, pr, fields=fields, window=0.2)
     assert len(res) == 2 and res[0].F.shape == (3, 3)

@@ -49,5 +49,20 @@ from .recording import (  # recordings and synthetic data (issue 5)
     synthetic_recording,
 )
 from .fit import FitResult, IdentifiabilityWarning, fit, save_fit  # fitting recordings (issue 5)
+from . import sensitivity  # noqa: E402,F401  sensitivity studies and identifiability (issue 6)
+from .sensitivity import (  # noqa: E402
+    LocalSensitivity,
+    SobolResult,
+    attenuation_sensitivity,
+    compare_protocols,
+    fisher_information,
+    global_sensitivity,
+    local_sensitivity,
+    parameter_spec,
+    ranked_table,
+    sobol_indices,
+    tremor_protocols,
+    zero_torque_sensitivity,
+)
 
 __version__ = "0.1.0"

@@ -87,7 +87,7 @@ __all__ = [
     "attenuation_sensitivity",
     "FIM_FIELDS",
     "IMPEDANCE_FIELDS",
-    "Protocol",
+    "FisherProtocol",
     "tremor_protocols",
     "FisherResult",
     "fisher_information",
@@ -952,7 +952,7 @@ IMPEDANCE_FIELDS = ("F0", "l_ts", "eps0_se", "se_sh", "l_sh", "k_p", "b_p", "J")
 
 
 @dataclass(frozen=True)
-class Protocol:
+class FisherProtocol:
     """A tremor recording protocol made of ``W`` windows of equal length.
 
     Each window starts at rest at the release equilibrium of its start co-activation
@@ -980,9 +980,9 @@ def tremor_protocols(params: Params, *, levels=(0.25, 0.5, 0.75), step_level: fl
     L = zero_torque_points(params, list(levels) + [step_level], variant=variant)
     z = np.zeros((3, 2))
     s = np.repeat(L[3:4], 3, 0)
-    return [Protocol("tremor only", z, z), Protocol("tremor + co-contraction step", z, s),
-            Protocol("several co-contraction levels", L[:3], L[:3]),
-            Protocol("co-contraction staircase", np.concatenate([z[:1], L[:2]]), L[:3])]
+    return [FisherProtocol("tremor only", z, z), FisherProtocol("tremor + co-contraction step", z, s),
+            FisherProtocol("several co-contraction levels", L[:3], L[:3]),
+            FisherProtocol("co-contraction staircase", np.concatenate([z[:1], L[:2]]), L[:3])]
 
 
 @partial(jax.jit, static_argnames=("spec", "window", "dt", "save_every", "n_buffer", "mode", "variant"))
@@ -1075,7 +1075,7 @@ def fisher_information(params: Params, protocols, *, fields=FIM_FIELDS, window: 
     :func:`attenuation_sensitivity`); each window starts at the release equilibrium.
 
     Args:
-        params: unbatched :class:`Params`; protocols: list of :class:`Protocol`
+        params: unbatched :class:`Params`; protocols: list of :class:`FisherProtocol`
             (e.g. :func:`tremor_protocols`), all with the same number of windows;
         fields: parameter fields (one handle per field, every muscle together);
         window, t_step [s]; amplitude [N·m], frequency [Hz] of the tremor moment;

@@ -34,10 +34,18 @@ def _stage_tremor(params, out: Path, args) -> list[str]:
     return ["tremor: " + line for line in run_study(params, out, cfg)]
 
 
+def _stage_sensitivity(params, out: Path, args) -> list[str]:
+    """Sensitivity studies (issue 6): local/global k_c along C0, attenuation, Fisher-information protocols."""
+    from ..sensitivity import run_study  # noqa: PLC0415
+
+    return ["sensitivity: " + line for line in run_study(params, out, log=progress)]
+
+
 # (name, function(params, out_dir, args) -> summary lines)
 STAGES = [
     ("simulation", _stage_simulation),
     ("tremor", _stage_tremor),
+    ("sensitivity", _stage_sensitivity),
 ]
 
 
