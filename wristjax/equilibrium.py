@@ -283,7 +283,7 @@ def _finish_point(params, e_a, u_h, M_e, grid, mg, variant, n_scan, n_polish, to
         lo = jnp.where(fx >= 0.0, x, lo)
         hi = jnp.where(fx <= 0.0, x, hi)
         xn = x - fx / jnp.where(dfx != 0.0, dfx, -1.0)
-        ok = (dfx < 0.0) & (xn > lo) & (xn < hi) & jnp.isfinite(xn)
+        ok = (dfx < 0.0) & (xn >= lo) & (xn <= hi) & jnp.isfinite(xn)
         xn = jnp.where(ok, xn, 0.5 * (lo + hi))
         xn = jnp.where(fx == 0.0, x, xn)
         return xn, lo, hi
@@ -548,3 +548,239 @@ def equilibrium_map(params, n: int = 101, *, u_h=None, M_e=0.0, variant: str = "
     opts = _options(variant, stiffness_method, fd_step, n_scan, n_polish, tol)
     dt = _dtype(params)
     return _equilibrium_map(params, int(n), _u_h_vector(params, u_h), jnp.asarray(M_e, dt), opts)
+
+
+# ---------------------------------------------------------------------------------------
+# zero-torque curve C0 (MODEL.md §6), by root finding on the lines e_af + e_ae = σ
+# ---------------------------------------------------------------------------------------
+def _m0(params, c, u_h, M_e, variant):
+    """Net static moment at θ = 0 for the co-activation c = (e_af, e_ae) [N·m]."""
+    e_a = channel_to_muscles(params, c)
+    th = jnp.zeros((), _dtype(params))
+    return NET_MOMENT[variant](th, (params, e_a, u_h, M_e))
+
+
+def _g_seg(t, args, variant):
+    params, u_h, M_e, P0, P1 = args
+    return _m0(params, P0 + t * (P1 - P0), u_h, M_e, variant)
+
+
+_G_SEG = {v: partial(_g_seg, variant=v) for v in STATIC_VARIANTS}
+_ZT_ITERS = 40
+
+
+def _seg_root(params, u_h, M_e, P0, P1, variant):
+    """t ∈ [0, 1] with m0(P0 + t (P1 - P0)) = 0 (clamped to an end when not bracketed)."""
+    g = _G_SEG[variant]
+    args = (params, u_h, M_e, P0, P1)
+    one = jnp.ones((), _dtype(params))
+    t = root_scalar(g, args, 0.0 * one, one, 0.5 * one, _ZT_ITERS, "chandrupatla")
+    g0 = lax.stop_gradient(g(0.0 * one, args))
+    g1 = lax.stop_gradient(g(one, args))
+    up = g1 >= g0  # orientation along the segment
+    below0 = jnp.where(up, g0 >= 0.0, g0 <= 0.0)  # already past the root at t = 0
+    above1 = jnp.where(up, g1 <= 0.0, g1 >= 0.0)
+    t = jnp.where(below0, 0.0 * t, jnp.where(above1, one + 0.0 * t, t))
+    return t
+
+
+@partial(jax.jit, static_argnums=(3, 4))
+def _zero_torque_curve(params, u_h, M_e, n, variant):
+    dt = _dtype(params)
+    z, o = jnp.zeros((), dt), jnp.ones((), dt)
+
+    def m(ef, ee):
+        return _m0(params, jnp.stack([ef, ee]), u_h, M_e, variant)
+
+    m00, m01, m10, m11 = (lax.stop_gradient(m(a, b)) for a, b in ((z, z), (z, o), (o, z), (o, o)))
+    exists = (m01 <= 0.0) & (m10 >= 0.0)
+    # start: on the e_af = 0 edge if the relaxed wrist flexes, else on the e_ae = 0 edge
+    s_left = _seg_root(params, u_h, M_e, jnp.stack([z, z]), jnp.stack([z, o]), variant)
+    s_bottom = _seg_root(params, u_h, M_e, jnp.stack([z, z]), jnp.stack([o, z]), variant)
+    sig0 = jnp.where(m00 > 0.0, s_left, jnp.where(m00 < 0.0, s_bottom, z))
+    # end: on the e_ae = 1 edge if (1, 1) flexes, else on the e_af = 1 edge
+    s_top = _seg_root(params, u_h, M_e, jnp.stack([z, o]), jnp.stack([o, o]), variant)
+    s_right = _seg_root(params, u_h, M_e, jnp.stack([o, z]), jnp.stack([o, o]), variant)
+    sig1 = 1.0 + jnp.where(m11 > 0.0, s_top, s_right)
+    u = jnp.linspace(0.0, 1.0, n, dtype=dt)
+    sig = sig0 + u * (sig1 - sig0)
+
+    def point(s):
+        P0 = jnp.stack([jnp.maximum(0.0, s - 1.0), jnp.minimum(1.0, s)])  # extensor-most end
+        P1 = jnp.stack([jnp.minimum(1.0, s), jnp.maximum(0.0, s - 1.0)])  # flexor-most end
+        t = _seg_root(params, u_h, M_e, P0, P1, variant)
+        c = P0 + t * (P1 - P0)
+        e_a = channel_to_muscles(params, c)
+        ss, dss, net, dnet = _ss_and_slope(params, jnp.zeros((), dt), e_a, u_h, M_e, variant)
+        roles = np.array([r == "flexor" for r in params.muscles.roles])
+        k_i = -dss["moment"]
+        k_mtf = jnp.sum(jnp.where(roles, k_i, 0.0))
+        k_mte = jnp.sum(jnp.where(roles, 0.0, k_i))
+        return c, jnp.abs(lax.stop_gradient(net)), k_mtf, k_mte, -dnet
+
+    c, res, k_mtf, k_mte, k_tot = jax.vmap(point)(sig)
+    e_af, e_ae = c[:, 0], c[:, 1]
+    seg = jnp.sqrt(jnp.diff(e_af) ** 2 + jnp.diff(e_ae) ** 2 + 1e-30)
+    s_len = jnp.concatenate([jnp.zeros((1,), dt), jnp.cumsum(seg)])
+    length = s_len[-1]
+    u_c0 = s_len / jnp.where(length > 0.0, length, 1.0)
+    scale = 1.0 + jnp.abs(m10) + jnp.abs(m01)
+    valid = exists & (res <= 1e-9 * scale)
+    return ZeroTorqueCurve(u_c0=u_c0, sigma=sig, e_af=e_af, e_ae=e_ae, theta=jnp.zeros_like(sig), residual=res,
+                           k_mtf=k_mtf, k_mte=k_mte, k_c=k_mtf + k_mte, k_total=k_tot, stable=k_tot > 0.0,
+                           valid=valid, length=length, exists=exists)
+
+
+def zero_torque_curve(params, n: int = 201, *, u_h=None, M_e=0.0, variant: str = "full") -> ZeroTorqueCurve:
+    """The zero-torque set C0 and its arc-length parametrisation f0(u_c0) (paper §III-B, MODEL.md §6).
+
+    C0 is the set of co-activations whose release equilibrium is θ = 0, i.e. whose net static
+    moment at θ = 0 vanishes.  It is computed directly by root finding (not by contouring a
+    grid): on each line e_af + e_ae = σ the net moment at θ = 0 increases monotonically from
+    the extensor end to the flexor end, so each line holds one point of C0.  σ runs from the
+    start of C0 (on the e_af = 0 edge if the relaxed wrist flexes, on the e_ae = 0 edge if it
+    extends) to where C0 leaves the unit square (on the e_ae = 1 or the e_af = 1 edge); both
+    ends are root solves too.  u_c0 is the normalised arc length of the resulting polyline in
+    the (e_af, e_ae) plane.  Everything is differentiable in the parameters (implicit
+    differentiation through every solve).
+
+    Args:
+        params: unbatched :class:`~wristjax.params.Params`.
+        n: number of points on C0 (static, >= 2).
+        u_h: descending drive, scalar or (M,); M_e: constant external moment [N·m].
+        variant: "full", "simplified" or "no_muscle".
+
+    Returns:
+        :class:`ZeroTorqueCurve`.  Use :func:`f0` and :func:`k_c_at` to evaluate it at any u_c0.
+    """
+    _check_params(params)
+    check_variant(variant, STATIC_VARIANTS)
+    if not (isinstance(n, (int, np.integer)) and n >= 2):
+        raise ValueError(f"n must be an int >= 2 (points on the curve), got {n!r}")
+    return _zero_torque_curve(params, _u_h_vector(params, u_h), jnp.asarray(M_e, _dtype(params)), int(n), variant)
+
+
+def _check_u(u):
+    u = jnp.asarray(u)
+    if _is_concrete(u):
+        v = np.asarray(u)
+        if not np.all(np.isfinite(v)) or np.any(v < 0) or np.any(v > 1):
+            raise ValueError("u (the normalised co-contraction level u_c0) must lie in [0, 1]")
+    return u
+
+
+def f0(curve: ZeroTorqueCurve, u):
+    """The paper's f0(u_c0): co-activation (e_af, e_ae) at normalised arc length ``u`` ∈ [0, 1].
+
+    Piecewise-linear interpolation along the dense polyline of ``curve``; differentiable in
+    ``u`` and (through the curve) in the parameters.  ``u`` may have any shape.
+    """
+    u = _check_u(u)
+    return jnp.interp(u, curve.u_c0, curve.e_af), jnp.interp(u, curve.u_c0, curve.e_ae)
+
+
+def k_c_at(curve: ZeroTorqueCurve, u):
+    """k_c(f0(u_c0)) [N·m/rad]: the muscles' low-frequency stiffness along C0 (paper Fig. 7, red line)."""
+    u = _check_u(u)
+    return jnp.interp(u, curve.u_c0, curve.k_c)
+
+
+# ---------------------------------------------------------------------------------------
+# reduced model from the curve, eqs. (13)-(14)
+# ---------------------------------------------------------------------------------------
+def simulate_reduced_at(params, curve: ZeroTorqueCurve, u_c0, inputs, *, duration: float, dt: float = 2e-4,
+                        theta0=None, save_every: int = 1):
+    """Simulate the reduced model J θ̈ = -M_p - k_c(f0(u_c0)) θ + M_g + M_e (eqs. (13)-(14)).
+
+    Args:
+        params: :class:`~wristjax.params.Params`; curve: from :func:`zero_torque_curve`;
+        u_c0: co-contraction level in [0, 1] (scalar); inputs: :class:`~wristjax.inputs.Inputs`
+            (only ``M_e`` is used); duration, dt [s]; theta0 [rad] (default 0).
+
+    Returns:
+        :class:`~wristjax.simulate.Trajectory` (muscle fields zero, M_muscle = -k_c θ).
+    """
+    from .simulate import simulate  # noqa: PLC0415
+
+    k = k_c_at(curve, u_c0)
+    return simulate(params, inputs, duration=duration, dt=dt, variant="reduced", reduced_stiffness=k,
+                    theta0=theta0, save_every=save_every)
+
+
+def compare_full_reduced(params, curve: ZeroTorqueCurve, u_c0, M_e, *, duration: float, dt: float = 2e-4,
+                         save_every: int = 1, variant: str = "full"):
+    """Full (or simplified) model at the co-activation f0(u_c0) and the reduced model, same M_e.
+
+    Args:
+        params: :class:`~wristjax.params.Params`; curve: :class:`ZeroTorqueCurve`;
+        u_c0: co-contraction level in [0, 1] (Python float or concrete scalar);
+        M_e: external moment, a :class:`~wristjax.inputs.Signal` (e.g. ``sinusoid(0.1, 5.0)``) or
+            a constant [N·m]; duration, dt [s]; variant: "full" or "simplified".
+
+    Returns:
+        (full Trajectory, reduced Trajectory, dict(e_af, e_ae, k_c)).  Both start at θ = 0,
+        the zero-torque posture of f0(u_c0).
+    """
+    from .inputs import make_inputs  # noqa: PLC0415
+    from .simulate import simulate  # noqa: PLC0415
+
+    e_af, e_ae = f0(curve, u_c0)
+    k = k_c_at(curve, u_c0)
+    inputs = make_inputs(params.n_muscles, e_af=float(e_af), e_ae=float(e_ae), M_e=M_e)
+    full = simulate(params, inputs, duration=duration, dt=dt, variant=variant, theta0=0.0, save_every=save_every)
+    red = simulate(params, inputs, duration=duration, dt=dt, variant="reduced", reduced_stiffness=k, theta0=0.0,
+                   save_every=save_every)
+    return full, red, dict(e_af=e_af, e_ae=e_ae, k_c=k)
+
+
+# ---------------------------------------------------------------------------------------
+# sharding over devices (jax.sharding); the same code runs multi-host under jax.distributed
+# ---------------------------------------------------------------------------------------
+def device_mesh(devices=None, axis: str = "points"):
+    """A 1-D :class:`jax.sharding.Mesh` over ``devices`` (default: all of ``jax.devices()``, which on
+    several hosts, after ``jax.distributed.initialize()``, are the devices of every process)."""
+    devs = np.asarray(jax.devices() if devices is None else devices)
+    return jax.sharding.Mesh(devs.reshape(-1), (axis,))
+
+
+def sharded_equilibrium_map(params, n: int = 101, *, mesh=None, u_h=None, M_e=0.0, variant: str = "full",
+                            stiffness_method: str = "implicit", fd_step: float = 1e-4, n_scan: int = 24,
+                            n_polish: int = 3, tol: float = 1e-8) -> Equilibrium:
+    """:func:`equilibrium_map` with the n² grid points split over the devices of ``mesh``.
+
+    The points are padded to a multiple of the device count and processed by
+    :func:`jax.shard_map` (one shard per device, parameters replicated); the numbers are
+    those of the single-device call.  On several hosts, call ``jax.distributed.initialize()``
+    in every process first and pass ``device_mesh()`` (the global device list).
+    """
+    _check_params(params)
+    if not (isinstance(n, (int, np.integer)) and n >= 2):
+        raise ValueError(f"n must be an int >= 2 (grid points per axis), got {n!r}")
+    opts = _options(variant, stiffness_method, fd_step, n_scan, n_polish, tol)
+    mesh = device_mesh() if mesh is None else mesh
+    dt = _dtype(params)
+    return _sharded_map(params, int(n), _u_h_vector(params, u_h), jnp.asarray(M_e, dt), opts, mesh)
+
+
+@partial(jax.jit, static_argnums=(1, 4, 5))
+def _sharded_map(params, n, u_h, M_e, opts, mesh):
+    from jax.sharding import PartitionSpec as P  # noqa: PLC0415
+
+    dt = _dtype(params)
+    axis = mesh.axis_names[0]
+    n_dev = mesh.devices.size
+    levels = jnp.linspace(0.0, 1.0, n, dtype=dt)
+    I, K = jnp.meshgrid(jnp.arange(n), jnp.arange(n), indexing="ij")
+    I, K = I.reshape(-1), K.reshape(-1)
+    N = n * n
+    pad = (-N) % n_dev
+    I = jnp.concatenate([I, jnp.zeros((pad,), I.dtype)])
+    K = jnp.concatenate([K, jnp.zeros((pad,), K.dtype)])
+
+    def local(i, k, params, levels, u_h, M_e):
+        return _map_rows(params, i, k, levels, u_h, M_e, opts)
+
+    f = jax.shard_map(local, mesh=mesh, in_specs=(P(axis), P(axis), P(), P(), P(), P()), out_specs=P(axis))
+    rows = f(I, K, params, levels, u_h, M_e)
+    rows = {k: v[:N] for k, v in rows.items()}
+    return _to_result(rows, levels[I[:N]], levels[K[:N]], (n, n))
