@@ -155,6 +155,8 @@ print(emap.status_counts())'''),
 u = np.linspace(0.0, 1.0, 5 if QUICK else 21)
 c0 = ws.zero_torque_stiffness(params, u, variant=VARIANT)   # points of C0 at arc lengths u and k_c there
 k_simpl = weq.stiffness(params, 0.0, c0["e_af"], c0["e_ae"], variant="simplified")["k_c"]
+eq0 = weq.solve_equilibrium(params, c0["e_af"], c0["e_ae"], variant=VARIANT)   # theta* = 0 on C0
+k_naive = np.asarray(eq0.k_naive)                 # sum k_mt r^2: omits the -F dr/dtheta term
 fig, ax = plt.subplots(1, 3, figsize=(14, 3.6))
 im = ax[0].pcolormesh(e, e, np.degrees(np.asarray(emap.theta)).T, cmap="RdBu_r", shading="nearest")
 ax[0].plot(c0["e_af"], c0["e_ae"], "k-", lw=2, label="zero-torque curve C0")
@@ -167,29 +169,37 @@ fig.colorbar(im, ax=ax[1], label="k_c [N m/rad]")
 ax[1].set(xlabel="e_af", ylabel="e_ae", title="Fig. 7: muscle stiffness k_c (red: C0)")
 ax[2].plot(u, c0["k_c"], "r-o", ms=3, label=f"{VARIANT} model" + (" (compliant tendon, reflex)" if VARIANT == "full" else ""))
 ax[2].plot(u, k_simpl, "g--", label="simplified (rigid tendon, no reflex)")
+ax[2].plot(u, k_naive, "k:", label=f"{VARIANT}: naive sum k_mt r^2 (no -F dr/dtheta)")
 ax[2].set(xlabel="u_c0 (arc length along C0)", ylabel="k_c(f0(u_c0)) [N m/rad]", title="stiffness along C0")
 ax[2].legend(fontsize=7)
 fig.tight_layout()
 slope = np.diff(c0["k_c"]) / np.diff(u)
 print("k_c along C0 [N m/rad]:", np.round(c0["k_c"], 3))
 print("slope first/last segment:", round(float(slope[0]), 3), round(float(slope[-1]), 3))
-print("simplified k_c along C0:", np.round(np.asarray(k_simpl), 3))'''),
+print("simplified k_c along C0:", np.round(np.asarray(k_simpl), 3))
+print("naive k (no -F dr/dtheta):", np.round(k_naive, 3))
+print("theta* at the C0 points [deg]:", np.round(np.degrees(np.asarray(eq0.theta)), 3))'''),
     md("""## Answer
 
-* **Fig. 6:** the equilibrium angle is a smooth saddle-free surface over the co-activation square:
-  more flexor drive flexes, more extensor drive extends, and the zero-torque curve C0 (black) runs
-  from near the origin (the passive muscles alone pull the wrist slightly into extension, so C0 starts
-  at a small e_af > 0 with e_ae = 0) towards the right edge, where the extensors (weaker moment arms
-  times force) can no longer balance FCR.
-* **Fig. 7:** k_c grows with both excitations; along C0 it rises from ≈ 0.3–0.4 N·m/rad at rest to
-  a few N·m/rad at full flexor drive (numbers printed above).
-* **Why concave:** the slope of k_c(f0(u_c0)) drops along the curve (printed first/last slopes). Each
-  muscle's stiffness is its fibre stiffness in series with the tendon. The fibre stiffness grows
-  roughly in proportion to activation, but the series tendon limits the sum (1/k = 1/k_fibre + 1/k_tendon),
-  so stiffness saturates as the fibres stiffen; in addition, the moment-arm term −F dr/dθ and the
-  fibres shortening further down the force–length curve under load reduce the gain at high force.
-  The simplified (rigid-tendon) model has no series compliance and its k_c along the same points is
-  much larger and closer to linear — the concavity is the tendon's doing."""),
+* **Fig. 6:** more flexor drive flexes the wrist, more extensor drive extends it; equal drive extends it
+  (the extensors are stronger at θ = 0 with these MoBL muscles), and where one side dominates the
+  wrist rests against a range limit (status ≠ 0 in the counts above).  The zero-torque curve C0 starts
+  near the origin (e_af ≈ 0.025, e_ae ≈ 0.007: the passive muscles alone hold the wrist slightly
+  extended) and leaves the unit square through the right edge (e_af = 1, e_ae ≈ 0.75).
+* **Fig. 7:** k_c grows with co-activation; along C0 (full model) it rises from ≈ 0.3 N·m/rad near rest
+  to ≈ 2.2 N·m/rad at e_af = 1 (full size: 0.30, 0.54, 0.78, 1.01, 1.23, 1.45, 1.65, 1.84, 2.01, 2.17 at
+  u_c0 = 0.1 … 1).  The first point, 0.51 at u_c0 = 0 (the passive rest state), holds ≈ 0.4 N·m/rad of
+  static reflex stiffness from a spindle that is taut at rest: with k_rfs = 0 it is 0.11 N·m/rad, while
+  further along C0 the reflex changes k_c by < 0.01 N·m/rad.
+* **Why concave:** the slope of k_c(f0(u_c0)) falls steadily along the curve (printed first/last
+  slopes).  It is *not* the tendon: the rigid-tendon simplified model is far more concave (its k_c
+  peaks at ≈ 1.3 N·m/rad near u_c0 ≈ 0.8 and then falls).  Two muscle terms saturate the gain:
+  (i) the force–length curve — the optimum shifts to shorter fibres as activation rises (eq. 5,
+  l_max = l_oo + l_shft (1 − a)), so fibres that sit near or beyond the optimum (ECRB ≈ 1.04 l0 at
+  θ = 0) move onto the flat/descending part and add less stiffness per unit force; (ii) the
+  geometric term −F dr/dθ of k = −d(F r)/dθ grows linearly with force and is negative for these moment
+  arms (compare the naive Σ k_mt r² curve, which omits it).  The compliant tendon lets the fibres
+  shorten under load back towards the ascending limb, which is why the full model is less concave."""),
 ]
 
 # -----------------------------------------------------------------------------------------
