@@ -234,7 +234,9 @@ def run(quick: bool = True) -> dict:
 
     RESULTS.mkdir(parents=True, exist_ok=True)
     fig_path = RESULTS / "opensim_maps.png"
-    _figure(fig_path, levels, th_wj, th_os, kc_wj, kc_os, tg, r_wj, r_os, [m["name"] for m in P["muscles"]])
+    conv_wj = np.asarray(eq.status) == 0
+    _figure(fig_path, levels, th_wj, th_os, np.where(conv_wj, kc_wj, np.nan), np.where(st_os == "converged", kc_os,
+            np.nan), tg, r_wj, r_os, [m["name"] for m in P["muscles"]])
     conv = np.mean(st_os == "converged")
     return {
         "timings": {
@@ -249,7 +251,9 @@ def run(quick: bool = True) -> dict:
             "moment_arm_at_0_max_abs_diff_m": r0_err,
             "moment_arm_max_abs_diff_over_range_m": float(np.max(np.abs(r_os - r_wj))),
             "theta_max_abs_diff_vs_wristjax_noreflex_rad": float(np.max(np.abs(th_os - th_wj))),
-            "k_c_max_abs_diff_vs_wristjax_noreflex_Nm_per_rad": float(np.max(np.abs(kc_os - kc_wj))),
+            "k_c_max_abs_diff_vs_wristjax_noreflex_Nm_per_rad_both_converged": float(
+                np.max(np.abs(kc_os - kc_wj)[conv_wj & (st_os == "converged")], initial=0.0)),
+            "wristjax_noreflex_fraction_converged": float(np.mean(conv_wj)),
             "opensim_fraction_converged": float(conv),
         },
         "figures": [str(fig_path.relative_to(RESULTS.parent.parent))],
@@ -268,20 +272,22 @@ def _figure(path, levels, th_wj, th_os, kc_wj, kc_os, tg, r_wj, r_os, names):
     from wristjax.io import save_figure
 
     fig, ax = plt.subplots(2, 3, figsize=(14, 8))
-    ext = [levels[0], levels[-1], levels[0], levels[-1]]
-    vt = max(np.abs(th_wj).max(), np.abs(th_os).max())
+    def mesh(a, z, **kw):
+        return a.pcolormesh(levels, levels, np.ma.masked_invalid(z).T, shading="nearest", **kw)
+
+    vt = np.degrees(max(np.abs(th_wj).max(), np.abs(th_os).max()))
     for a, z, title in ((ax[0, 0], th_wj, "wristjax θ* [deg] (no reflex)"), (ax[0, 1], th_os, "OpenSim θ* [deg]")):
-        im = a.imshow(np.degrees(z).T, origin="lower", extent=ext, cmap="coolwarm", vmin=-np.degrees(vt),
-                      vmax=np.degrees(vt), aspect="auto")
+        im = mesh(a, np.degrees(z), cmap="coolwarm", vmin=-vt, vmax=vt)
         a.set(xlabel="e_af", ylabel="e_ae", title=title)
         fig.colorbar(im, ax=a)
-    kmax = max(kc_wj.max(), kc_os.max())
-    for a, z, title in ((ax[1, 0], kc_wj, "wristjax k_c [N·m/rad]"), (ax[1, 1], kc_os, "OpenSim k_c [N·m/rad]")):
-        im = a.imshow(z.T, origin="lower", extent=ext, cmap="viridis", vmin=0, vmax=kmax, aspect="auto")
+    kmax = np.nanmax([np.nanmax(kc_wj), np.nanmax(kc_os)])
+    for a, z, title in ((ax[1, 0], kc_wj, "wristjax k_c [N·m/rad] (blank: at a limit)"),
+                        (ax[1, 1], kc_os, "OpenSim k_c [N·m/rad] (blank: at a limit)")):
+        im = mesh(a, z, cmap="viridis", vmin=0, vmax=kmax)
         a.set(xlabel="e_af", ylabel="e_ae", title=title)
         fig.colorbar(im, ax=a)
     d = np.degrees(th_os - th_wj)
-    im = ax[0, 2].imshow(d.T, origin="lower", extent=ext, cmap="PuOr", aspect="auto")
+    im = mesh(ax[0, 2], d, cmap="PuOr")
     ax[0, 2].set(xlabel="e_af", ylabel="e_ae", title="θ* OpenSim − wristjax [deg]")
     fig.colorbar(im, ax=ax[0, 2])
     for i, nm in enumerate(names):
