@@ -1,0 +1,51 @@
+"""``wristjax sweep sweeps/<name>.toml --out DIR``: equilibrium / stiffness maps and the zero-torque curve."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ._common import progress
+
+
+def register(sub) -> None:
+    p = sub.add_parser("sweep", help="run a sweep definition (equilibrium and stiffness maps, C0) into --out",
+                       description="Run a sweep file (TOML, see wristjax.sweeps): the equilibrium and stiffness "
+                       "maps over the co-activation grid, the zero-torque curve, figures. Interrupted sweeps "
+                       "resume from the finished chunks.")
+    p.add_argument("sweep_file", type=Path, help="sweep definition, e.g. sweeps/default.toml")
+    p.add_argument("--out", type=Path, default=None, help="results folder (default: results/sweeps/<name>)")
+    p.add_argument("--max-chunks", type=int, default=None, help="stop after this many new chunks (resume later)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from wristjax.sweeps import load_sweep, run_sweep  # noqa: PLC0415
+
+    spec = load_sweep(args.sweep_file)
+    out = args.out if args.out is not None else Path("results/sweeps") / spec.name
+    progress(f"sweep '{spec.name}': {spec.n}x{spec.n} grid, variant {spec.variant}, into {out}/")
+    res = run_sweep(spec, out, max_chunks=args.max_chunks)
+    if not res["complete"]:
+        progress("sweep interrupted; rerun the same command to resume")
+        return 0
+    for line in summary_lines(res["summary"]):
+        print(line)
+    print(f"results in {Path(out).resolve()}/")
+    return 0
+
+
+def summary_lines(s: dict) -> list:
+    """Textual summary of a sweep (range of θ*, k_c along C0, status counts)."""
+    lines = []
+    if s["theta_range_rad"] is not None:
+        a, b = s["theta_range_rad"]
+        lines.append(f"theta* range (converged points): [{a:.4f}, {b:.4f}] rad")
+    if s["C0_k_c_range"] is not None:
+        a, b = s["C0_k_c_range"]
+        lines.append(f"k_c along C0: [{a:.4f}, {b:.4f}] N·m/rad (start {s['C0_k_c_start_end'][0]:.4f}, "
+                     f"end {s['C0_k_c_start_end'][1]:.4f})")
+    else:
+        lines.append("zero-torque curve C0 does not intersect the unit square")
+    lines.append("points per status: " + ", ".join(f"{k}: {v}" for k, v in s["status_counts"].items()))
+    return lines
