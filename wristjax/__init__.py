@@ -22,6 +22,20 @@ from .params import (
 )
 from .simulate import DEFAULT_DT, Trajectory, simulate
 from .statics import STATUS_NAMES, release_equilibrium
+from .equilibrium import (  # equilibrium and stiffness maps, C0, reduced model (issue 3)
+    Equilibrium,
+    ZeroTorqueCurve,
+    compare_full_reduced,
+    device_mesh,
+    equilibrium_map,
+    f0,
+    k_c_at,
+    sharded_equilibrium_map,
+    simulate_reduced_at,
+    solve_equilibrium,
+    stiffness,
+    zero_torque_curve,
+)
 from .tremor import (  # tremor suppression study (issue 4)
     AttenuationMap,
     Fig5Result,

@@ -229,12 +229,14 @@ def _log(msg, quiet):
         print(f"[wristjax sweep] {msg}", flush=True)
 
 
-def run_sweep(spec: SweepSpec, out, *, max_chunks: int | None = None, quiet: bool = False) -> dict:
+def run_sweep(spec: SweepSpec, out, *, params=None, max_chunks: int | None = None, quiet: bool = False) -> dict:
     """Run (or resume) a sweep into the folder ``out``.
 
     Args:
         spec: a :class:`SweepSpec` (from :func:`load_sweep` or :func:`parse_sweep`).
         out: results folder (created).
+        params: optional :class:`~wristjax.params.Params` used instead of the sweep's own
+            (muscles / params_file); the overrides still apply.
         max_chunks: stop after computing this many new chunks (returns ``complete=False``);
             used to test interruption and resume.  ``None``: run to the end.
         quiet: no progress lines.
@@ -250,7 +252,17 @@ def run_sweep(spec: SweepSpec, out, *, max_chunks: int | None = None, quiet: boo
     out = Path(out)
     chunks_dir = out / "chunks"
     chunks_dir.mkdir(parents=True, exist_ok=True)
-    key = spec.key()
+    if params is not None:
+        if spec.overrides:
+            params = params.replace(**spec.overrides)
+        h = hashlib.sha256(spec.key().encode())
+        for leaf in jax.tree.leaves(params):
+            h.update(np.asarray(leaf).tobytes())
+        h.update(repr(params.names).encode())
+        key = h.hexdigest()[:16]
+    else:
+        key = spec.key()
+        params = spec.params()
     meta_path = chunks_dir / "meta.json"
     if meta_path.exists():
         try:
@@ -262,7 +274,6 @@ def run_sweep(spec: SweepSpec, out, *, max_chunks: int | None = None, quiet: boo
             for f in chunks_dir.glob("rows_*.npz"):
                 f.unlink()
     write_json(meta_path, dict(key=key, name=spec.name, n=spec.n, chunk_rows=spec.chunk_rows))
-    params = spec.params()
     opts = eq._options(spec.variant, spec.stiffness, 1e-4, 24, 3, 1e-8)
     dt = eq._dtype(params)
     n, R = spec.n, min(spec.chunk_rows, spec.n)

@@ -13,6 +13,17 @@ from pathlib import Path
 from ._common import add_params_options, load_params_from_args, progress
 
 
+def _stage_maps(params, out: Path, args) -> list[str]:
+    """Equilibrium and stiffness maps and the zero-torque curve (issue 3): the default sweep."""
+    from ..sweeps import load_sweep, run_sweep  # noqa: PLC0415
+    from .sweep import summary_lines  # noqa: PLC0415
+
+    spec = load_sweep(Path(__file__).resolve().parents[2] / "sweeps" / "default.toml")
+    res = run_sweep(spec, out, params=params)
+    return [f"maps: {line}" for line in summary_lines(res["summary"])] + [
+        f"maps: equilibrium_map.npz, zero_torque_curve.csv, params.toml and figures in {out}/"]
+
+
 def _stage_simulation(params, out: Path, args) -> list[str]:
     """Default tremor simulation of the three variants (θ(t) plot)."""
     from .simulate import run as run_sim  # noqa: PLC0415
@@ -43,6 +54,7 @@ def _stage_sensitivity(params, out: Path, args) -> list[str]:
 
 # (name, function(params, out_dir, args) -> summary lines)
 STAGES = [
+    ("maps", _stage_maps),
     ("simulation", _stage_simulation),
     ("tremor", _stage_tremor),
     ("sensitivity", _stage_sensitivity),
