@@ -237,15 +237,22 @@ print("attenuation ratio at 5 Hz, full   :", np.round(amap.attenuation["full"][:
 print("attenuation ratio at 5 Hz, reduced:", np.round(amap.attenuation["reduced"][:, j5], 3))'''),
     md("""## Answer
 
-* Co-contraction on C0 attenuates the tremor in every muscle model, and more co-contraction attenuates
-  more (the ratios printed above fall with u_c0).
-* The **full** model attenuates more than its static stiffness alone predicts: the muscles also damp
-  (force–velocity) and the reflex adds stiffness; the **simplified** model (rigid tendon) is much
-  stiffer still, so it overestimates the effect of a given co-activation.
-* The **reduced** model of eqs. (13)–(14) (J θ̈ = −M_p − k_c θ + M_e with k_c from the C0 curve) captures
-  the trend with co-contraction level but, having no muscle damping, misses the damping of the
-  full model: it is a stiffness-only model, good for the low-frequency trend, not for amplitudes near
-  the joint's resonance."""),
+(Numbers from the full-size run with the default parameters; the tremor study behind them is in the
+README section "Tremor suppression".)
+
+* **Full model:** co-contraction on C0 attenuates a 5 Hz tremor, more as u_c0 grows (ratio ≈ 0.5 at the
+  paper's Fig. 5 point e_af = 0.2; the map above falls with u_c0), but not everywhere: at u_c0 = 0 and
+  above a crossover frequency that rises with co-contraction (≈ 7 Hz at u_c0 = 0.1, 10 Hz at 0.5) the
+  full model *amplifies* the tremor (ratio > 1).
+* **Simplified model:** it attenuates *more* than the full model (ratio ≈ 0.26 at the Fig. 5 point):
+  with a rigid tendon the force–velocity damping of the fibres acts on the joint directly; through a
+  compliant tendon it acts through a series spring and adds stiffness rather than damping.  This is
+  the opposite of the paper's statement; the mechanism study (README) traces it to tendon compliance.
+* **Reduced model (eqs. 13–14):** a pure spring with k_c(f0(u_c0)) ∈ [0.25, 2.2] N·m/rad, below the
+  inertial term J ω² ≈ 2.9 N·m/rad at 5 Hz, so it has no damping from the muscles and amplifies the
+  tremor at most points (ratio > 1 in the map): the low-frequency stiffness alone does not explain
+  tremor attenuation at 3–12 Hz; muscle damping and tendon dynamics do.  It holds only near the full
+  model's own resonance."""),
 ]
 
 # -----------------------------------------------------------------------------------------
@@ -273,7 +280,7 @@ print(res.table())
 print("unidentifiable combinations:", res.unidentifiable or "none")'''),
     code('''\
 fig, ax = plt.subplots(1, 2, figsize=(12, 3.4))
-ax[0].plot(rec.t, rec.omega, ".", ms=2, color="0.6", label="recording")
+ax[0].plot(rec.t, rec.angular_rate, ".", ms=2, color="0.6", label="recording")
 ax[0].plot(rec.t, res.model_rate[0], "r-", lw=1, label="fitted model")
 ax[0].set(xlabel="t [s]", ylabel="angular rate [rad/s]", title="fit")
 ax[0].legend(fontsize=7)
@@ -287,16 +294,20 @@ for n, est, se in zip(res.names, res.estimates, res.stderr):
     print(f"{n:>18s}: {est:.5g} ± {se:.2g}")'''),
     md("""## Answer
 
-* With the full-size fit (30 Levenberg–Marquardt steps) the estimates of **J** and **b_p** come back
-  close to their true values (0.0035 kg·m², 0.03 N·m·s/rad; the table above prints estimate ±
-  standard error), with relative standard errors of a few percent: the tremor's amplitude and phase
-  at 5.3 Hz pin down the inertia and the damping.
-* **k_p** (the passive joint stiffness) is poorly identified from a recording around 5 Hz: at that
-  frequency the inertial term J ω² ≈ 3.9 N·m/rad dominates k_p ≈ 0.3 N·m/rad, so k_p has a large
-  standard error and correlates with J and the tremor amplitude (the correlation matrix).
-* The tremor amplitude and J are correlated too — the drive amplitude and the joint's impedance
-  trade off; only their ratio is well determined from one frequency. Co-contraction steps or several
-  co-contraction levels separate them (see notebook 05's Fisher-information comparison)."""),
+(Full-size run: 30 Levenberg–Marquardt steps, converged, ≈ 2 min on the 2-core CPU.)
+
+* The fit reproduces the recording, and it recovers the **tremor amplitude** (0.097 ± 0.008 N·m, true
+  0.1) and the passive stiffness **k_p** (0.28 ± 0.05 N·m/rad, true 0.3), but **not J and b_p
+  separately**: J comes out at 0.0043 ± 0.0004 kg·m² (true 0.0035) and b_p collapses towards 0 (true
+  0.03 N·m·s/rad; its standard error, ≈ 0.009, is as large as the true value).
+* The reason is in the correlation matrix: J, b_p and the tremor amplitude are correlated at
+  0.89–0.95.  A recording at one tremor frequency (5.3 Hz) measures the joint's response to the drive
+  at that frequency — the ratio of the drive to |k − J ω² + i b ω| — so a larger inertia with less
+  damping and a slightly different drive amplitude fits as well as the truth.  The Gauss–Newton
+  standard errors (and the singular values) say so; no combination fell below `rcond`, so the fit
+  issued no identifiability warning, but the errors are the honest measure.
+* What would identify them: a second tremor frequency (or a broadband drive), or recordings at several
+  co-contraction levels — notebook 05's Fisher-information comparison ranks such protocols."""),
 ]
 
 # -----------------------------------------------------------------------------------------
