@@ -817,8 +817,6 @@ DEFAULT_MECHANISMS = (
     ("very stiff tendon (eps0_se / 20)", "eps0_div20", None, None),
     ("very stiff tendon + reflex off", "stiff_noreflex", None, None),
     ("compliant tendon (eps0_se x 2)", "eps0_x2", None, None),
-    ("taut spindles (u_gamma = 0.3)", dict(u_gamma=0.3), None, None),
-    ("taut spindles, reflex off", dict(u_gamma=0.3, k_rfs=0.0, k_rfd=0.0), None, None),
     ("low activation (e_af = 0.05)", {}, 0.05, None),
     ("high activation (e_af = 0.5)", {}, 0.5, None),
     ("frequency 3 Hz", {}, None, 3.0),
