@@ -134,6 +134,63 @@ def fit_vs_scipy(variant: str, duration: float) -> dict:
     }
 
 
+def recovery_table(cases=("sinusoid_simplified.csv", "sinusoid_full.npz", "fig3_full.csv")) -> dict:
+    """Recovery from 30 % off on the shipped synthetic recordings (tests/data): true,
+    start, fitted ± s.e. for each free parameter, as Markdown lines."""
+    import json
+    from pathlib import Path
+
+    import wristjax as wj
+    from wristjax.fit import fit
+    from wristjax.recording import load_recording
+
+    data = Path(__file__).resolve().parents[1] / "tests" / "data"
+    truth_all = json.loads((data / "truth.json").read_text())
+    tp = wj.load_params(data / "true_params.toml")
+    lines, checks, timings = [], {}, {}
+    for fname in cases:
+        info = truth_all["recordings"][fname]
+        rec = load_recording(data / fname)
+        drive = info["drive"]
+        p0 = _start(tp)
+        if info["protocol"]["kind"] == "fig3":
+            # FES-driven tremor: no external moment; recruitment threshold (rheobase i_rh,
+            # as a scale of params0's, which starts 30 % low) instead of the drive
+            free = ["J", "b_p", "F0", "i_rh", "bias"]
+            p0 = p0.replace(i_rh=np.asarray(tp.muscles.i_rh) * 0.7)
+            truth = dict(J=float(tp.joint.J), b_p=float(tp.joint.b_p), F0=1 / 1.3, i_rh=1 / 0.7, bias=drive["bias"])
+            drive0 = None
+        else:
+            free = ["J", "b_p", "F0", "tremor_amplitude", "tremor_frequency", "bias"]
+            truth = dict(J=float(tp.joint.J), b_p=float(tp.joint.b_p), F0=1 / 1.3,
+                         tremor_amplitude=drive["tremor_amplitude"], tremor_frequency=drive["tremor_frequency"],
+                         bias=drive["bias"])
+            drive0 = dict(tremor_amplitude=0.7 * drive["tremor_amplitude"])
+        kw = dict(sigma_angle=0.002) if rec.angle is not None else {}
+        t0 = time.perf_counter()
+        res = fit(rec, p0, free=free, drive0=drive0, variant=info["variant"], method="lm", n_steps=40, **kw)
+        wall = time.perf_counter() - t0
+        timings[f"recovery_{fname}"] = dict(compile_s=0.0, run_s=wall, repeats=1, n=1, per_item_s=wall,
+                                            note=f"{info['variant']} model, LM {res.n_steps} steps, incl. compile")
+        lines += [f"**{fname}** ({info['variant']} model, {rec.duration:g} s at {rec.sampling_rate:g} Hz"
+                  f"{', rate + angle' if rec.angle is not None else ''}; {res.status}, {res.n_steps} LM steps, "
+                  f"{wall:.0f} s incl. compile; loss {res.loss:.4g}, σ̂² = {res.sigma2:.3g})", "",
+                  "| parameter | unit | true | start | fitted ± s.e. | error / s.e. | rel. error |",
+                  "|---|---|---|---|---|---|---|"]
+        worst = 0.0
+        for i, n in enumerate(res.names):
+            tv, est, se = truth[n], res.estimates[i], res.stderr[i]
+            z = (est - tv) / se
+            worst = max(worst, abs(z))
+            lines.append(f"| `{n}` | {res.units[i]} | {tv:.5g} | {res.start[i]:.5g} | {est:.5g} ± {se:.2g} | "
+                         f"{z:+.2f} | {100 * (est - tv) / tv:+.2f} % |")
+        lines.append("")
+        for u in res.unidentifiable:
+            lines.append(f"not identifiable: {u}")
+        checks[f"recovery_max_abs_error_over_se_{fname}"] = worst
+    return {"checks": checks, "timings": timings, "notes": lines}
+
+
 def _merge(a, b):
     for k, v in b.items():
         if isinstance(v, dict):
@@ -159,6 +216,7 @@ def run(quick: bool = True) -> dict:
         _merge(out, gradient_cost("full", 10.0, reverse=True))
         _merge(out, fit_vs_scipy("simplified", 2.0))
         _merge(out, fit_vs_scipy("full", 2.0))
+        _merge(out, recovery_table())
     return out
 
 
@@ -168,5 +226,14 @@ if __name__ == "__main__":
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--full", action="store_true", help="full mode (full model, 10 s recording)")
+    ap.add_argument("--recovery", action="store_true", help="only the recovery table on tests/data")
     a = ap.parse_args()
-    print(json.dumps(run(quick=not a.full), indent=2, default=float))
+    if a.recovery:
+        import jax
+
+        jax.config.update("jax_enable_x64", True)
+        r = recovery_table()
+        print("\n".join(r["notes"]))
+        print(json.dumps(r["checks"], indent=2))
+    else:
+        print(json.dumps(run(quick=not a.full), indent=2, default=float))
