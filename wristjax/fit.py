@@ -288,7 +288,7 @@ class FitProblem:
 
     def cached_step(self, key, build):
         """The jitted optimiser step for ``key`` (built once per problem, so repeated fits reuse it)."""
-        key = key + (id(self.res_jac),)
+        key = key + (self.res_jac,)  # the function itself: identity, and kept alive (no id reuse)
         if key not in self._steps:
             self._steps[key] = build()
         return self._steps[key]
