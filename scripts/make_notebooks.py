@@ -211,15 +211,17 @@ curve attenuate the oscillation — in the full model, in the simplified (rigid-
 model and in the reduced model of eqs. (13)–(14) — and where does the reduced model hold?"""),
     code(SETUP),
     code('''\
-dur, t_tr = (0.8, 0.4) if QUICK else (2.5, 1.0)
+dur, t_tr = (0.6, 0.3) if QUICK else (2.5, 1.0)
+# quick mode (the default test run) leaves out the full model's simulations: they compile slowly
+VARIANTS = ("no_muscle", "simplified", "reduced") if QUICK else ("no_muscle", "full", "simplified", "reduced")
 res = wj.fig5_comparison(params, u_c0=0.5, amplitude=0.2, frequency=5.0, duration=dur, t_transient=t_tr,
-                         variants=("no_muscle", "full", "simplified", "reduced"))
+                         variants=VARIANTS)
 for line in res.summary_lines():
     print(line)'''),
     code('''\
 U = np.linspace(0.0, 1.0, 3 if QUICK else 11)
 fr = np.array([5.0]) if QUICK else np.array([3.0, 5.0, 8.0, 12.0])
-amap = wj.attenuation_map(params, u_c0=U, frequencies=fr, amplitude=0.2, variants=("full", "reduced"),
+amap = wj.attenuation_map(params, u_c0=U, frequencies=fr, amplitude=0.2, variants=VARIANTS[1:],
                           duration=dur, t_transient=t_tr)
 fig, ax = plt.subplots(1, 2, figsize=(12, 3.6))
 for v, tr in res.trajectories.items():
@@ -233,8 +235,8 @@ ax[1].set(xlabel="co-contraction level u_c0 (along C0)", ylabel="attenuation rat
           title="attenuation at 5 Hz")
 ax[1].legend(fontsize=7)
 fig.tight_layout()
-print("attenuation ratio at 5 Hz, full   :", np.round(amap.attenuation["full"][:, j5], 3))
-print("attenuation ratio at 5 Hz, reduced:", np.round(amap.attenuation["reduced"][:, j5], 3))'''),
+for v in amap.attenuation:
+    print(f"attenuation ratio at 5 Hz, {v:>10s}:", np.round(amap.attenuation[v][:, j5], 3))'''),
     md("""## Answer
 
 (Numbers from the full-size run with the default parameters; the tremor study behind them is in the
@@ -350,20 +352,30 @@ for r in ranking:
 fig = ws.plot_fisher(fim)'''),
     md("""## Answer
 
-* **Local (exact autodiff, along C0):** k_c is governed by the tendon and the force scale of the
-  muscles — the tendon slack lengths `l_ts`, the MoBL length offsets `lmt_coef[*,0]` (the same
-  geometric quantity: how far the fibres sit from their optimum), the tendon strain at F0 `eps0_se`,
-  and the strengths `F0`; the ranked table above lists the top ten with the arc length where each one
-  matters most (heat map: the sensitivities grow towards strong co-contraction).
-* **Global (Sobol, dossier ranges):** over the plausible ranges the variance of k_c along C0 is dominated
-  by the tendon compliance `eps0_se` and the strength scale `F0`, followed by `l_ts` and the
-  force–length width `l_sh` (first-order and total indices with 95 % bootstrap intervals above);
-  the spindle/reflex parameters barely matter at rest because the spindles are slack at u_h = 0.
-* **Identifiability (Fisher information of the angular-rate recording):** a tremor-only recording
-  informs the joint (J, b_p) but leaves the muscle parameters at their prior; adding co-contraction makes
-  the muscles' stiffness visible, and recordings at **several co-contraction levels** (or a staircase)
-  give the smallest joint uncertainty (log det) for the impedance-relevant parameters — the protocol
-  ranking is printed above, best first."""),
+(Full-size numbers, default parameters; `wristjax run` writes the same study to `results/sensitivity/`.)
+
+* **Local (exact autodiff along C0, every parameter of every muscle, RMS of S over u_c0 = 0 … 1):**
+  the top five are `lmt_coef[ECRB,0]` (11.4), `l_ts[ECRB]` (9.1), `lmt_coef[FCR,0]` (2.7), `l0[ECRB]`
+  (2.3) and `l_ts[FCR]` (2.3); with one handle per field: `l_ts` (9.7), `l0` (2.0), `l_oo` (2.0),
+  `l_sh` (1.6), `F0` (1.0).  They are one physical quantity: where each fibre sits on its force–length
+  curve, l_m ≈ (L_MT − l_ts)/l0 — a 1 % change of ECRB's tendon slack length (2.2 mm) moves its fibre
+  by ≈ 4 % of l0.  The largest values are at the rest end of C0 (u_c0 = 0, a taut spindle and a
+  tendon at its threshold), where S changes sign (heat map).
+* **Global (Sobol, N = 256, 3584 full-model evaluations, 31 of 256 base rows dropped where C0 left the
+  square):** over the dossier ranges the mean k_c along C0 is driven by `l_sh` (ST = 0.59, 95 % CI
+  0.47–0.73), `F0` (0.19, 0.16–0.24), `l_ts` (0.12, 0.08–0.17), `l_shft` (0.08) and `eps0_se` (0.07).
+  Globally the force–length width wins because its range is wide (0.35–0.67) while the tendon slack
+  lengths vary by only ±2 %; locally per unit change `l_ts` wins.  First-order indices have wide CIs
+  at this N (negative values are sampling error); the total-order ranking is stable.
+* **Identifiability (Fisher information of the angular-rate recording, 17 log-parameters, three
+  0.3 s windows per protocol, σ = 0.02 rad/s at 200 Hz):** the **co-contraction staircase** (steps
+  0 → f0(0.25) → f0(0.5) → f0(0.75)) identifies the impedance-relevant parameters best (log det of
+  their covariance −67.0; 12 directions with rel. std < 10 %; J 1.1 %, l_ts 0.2 %, se_sh 2.7 %,
+  eps0_se 5.0 %, l_sh 5.0 %, F0 5.6 %, b_p 11 %, k_p 17 %), then **tremor + one co-contraction step**
+  (−54.7; 9), **tremor only** (−48.1; 8: F0 53 %, eps0_se 35 %, l_sh 35 % stay near the prior) and
+  **several constant co-contraction levels** (−46.7; 7).  The transitions between co-contraction
+  levels carry the information about the muscles; a steady tremor at a fixed level mostly informs
+  J and the tendon slack length."""),
 ]
 
 
