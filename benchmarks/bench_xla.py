@@ -233,6 +233,9 @@ def run(quick: bool = True) -> dict:
     mine = hlo_flops(compiled.as_text())
     t_map = time_jax(compiled, p64, repeats=reps)
     t_map["compile_s"] = compile_map
+    if compile_map < 0.5:  # JAX reuses an executable compiled earlier in this process (e.g. by bench_reference)
+        notes.append(f"map_{n}x{n}_f64 compile time is a cache hit ({compile_map:.3g} s): the same map was "
+                     "compiled earlier in this process; see that module's compile time")
     eq64 = t_map["out"]
     th_map = np.asarray(eq64.theta)
     peak = cpu_peak_flops(64)
