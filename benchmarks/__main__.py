@@ -266,6 +266,20 @@ def to_markdown(results: dict) -> str:
 
 
 BEGIN, END = "<!-- latest:begin -->", "<!-- latest:end -->"
+RECORDED = HERE / "recorded"  # tracked copy of a recorded run (benchmarks/results/ is git-ignored)
+
+
+def record(out_dir: Path, results: dict) -> None:
+    """Copy latest.json/.md and every figure of this run into ``benchmarks/recorded/``."""
+    import shutil
+
+    RECORDED.mkdir(exist_ok=True)
+    figs = [Path(f) for f in results.get("scaling_figures") or []]
+    for res in results["modules"].values():
+        figs += [Path(f) for f in res.get("figures") or []]
+    for f in [out_dir / "latest.json", out_dir / "latest.md"] + [f if f.is_absolute() else ROOT / f for f in figs]:
+        if f.exists():
+            shutil.copy2(f, RECORDED / f.name)
 
 
 def update_readme(path: Path, md: str) -> None:
@@ -312,8 +326,9 @@ def main(argv=None) -> int:
         Path(tmp).write_text(to_markdown(results))
     print(f"[benchmarks] wrote {out_dir / 'latest.json'} and {out_dir / 'latest.md'}")
     if args.readme:
+        record(out_dir, results)
         update_readme(HERE / "README.md", to_markdown(results))
-        print(f"[benchmarks] updated {HERE / 'README.md'}")
+        print(f"[benchmarks] updated {HERE / 'README.md'} and {RECORDED}")
     errors = [n for n, r in results["modules"].items() if "error" in r]
     return 1 if errors else 0
 
