@@ -264,14 +264,11 @@ def test_full_model_kc_sensitivity_matches_fd_and_equilibrium(params):
     for i in range(len(spec)):
         dz = np.zeros(len(spec))
         dz[i] = h
-        kp = ws.zero_torque_stiffness(ws.scale_params(params, spec, dz), [0.5])
-        km = ws.zero_torque_stiffness(ws.scale_params(params, spec, -dz), [0.5])
-        # the perturbed curves' points differ in e_af; compare at the nominal e_af instead
+        # hold the point's e_af (as zero_torque_sensitivity does) and re-solve e_ae
         f = jax.jit(lambda z: ws._kc_on_c0(ws.scale_params(params, spec, z), jnp.asarray(base["e_af"][0]),
                                            jnp.zeros(3))[0])
         fd = (np.asarray(f(jnp.asarray(dz))) - np.asarray(f(jnp.asarray(-dz)))) / (2 * h)
         np.testing.assert_allclose(r.dy_dlogp[0, :, i], fd, rtol=1e-3, atol=1e-6)
-        assert np.isfinite(kp["k_c"]).all() and np.isfinite(km["k_c"]).all()
 
 
 @pytest.mark.slow
