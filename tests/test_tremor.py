@@ -269,9 +269,12 @@ def test_bad_arguments_name_the_argument(params):
 def test_study_config_errors_name_the_field(tmp_path):
     from wristjax.commands.tremor import load_config
 
-    cfg = load_config("sweeps/tremor.toml") if __import__("pathlib").Path("sweeps/tremor.toml").exists() else None
-    if cfg is not None:
-        assert cfg["drive"]["frequency"] == 5.0
+    from pathlib import Path
+
+    cfg = load_config(Path(__file__).resolve().parents[1] / "sweeps" / "tremor.toml")  # the shipped study file
+    assert cfg["drive"]["frequency"] == 5.0 and cfg["maps"]["u_c0"]["num"] == 11
+    quick = load_config(None, quick=True)
+    assert quick["mechanisms"]["enabled"] is False
     bad = tmp_path / "bad.toml"
     bad.write_text("[maps]\nfrequncies = [1.0]\n")
     with pytest.raises(ValueError, match="maps.frequncies"):
