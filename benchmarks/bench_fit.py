@@ -130,7 +130,7 @@ def fit_vs_scipy(variant: str, duration: float) -> dict:
                   f"{first - ours:.1f} s) vs SciPy least_squares FD {scipy_s:.2f} s (nfev {sp.nfev}); "
                   f"losses {res.loss:.6g} / {loss_sp:.6g}",
                   "estimates ± s.e. (wristjax): " + ", ".join(
-                      f"{n} {e:.5g} ± {s:.2g}" for n, e, s in zip(res.names, res.estimates, res.stderr))],
+                      f"{n} {e:.5g} ± {s:.2g}" for n, e, s in zip(res.names, res.estimates, res.stderr, strict=True))],
     }
 
 

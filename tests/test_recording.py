@@ -173,7 +173,8 @@ def test_stim_column_errors(tmp_path):
     base = HEADER + ["# units: angular_rate=rad/s, amplitude_flexor=mA"]
     rows = [f"{k / 100:.2f},0.0,20" for k in range(5)]
     _bad(tmp_path, base + ["time_s,angular_rate,amplitude_flexor"] + rows,
-         r"pulse-train columns of channel 'flexor' come in threes; missing \['frequency_flexor', 'pulse_width_flexor'\]")
+         r"pulse-train columns of channel 'flexor' come in threes; "
+         r"missing \['frequency_flexor', 'pulse_width_flexor'\]")
     base = HEADER + ["# units: angular_rate=rad/s, excitation_extensor=1"]
     rows = [f"{k / 100:.2f},0.0,{0.5 if k != 3 else 1.5}" for k in range(5)]
     _bad(tmp_path, base + ["time_s,angular_rate,excitation_extensor"] + rows,

@@ -63,10 +63,10 @@ import math
 import re
 import time
 import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from functools import partial
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -361,7 +361,8 @@ def make_problem(recordings, params0: Params, *, free, drive0=None, bounds=None,
     n_max = max(r.n for r in recs)
     ts = [1.0 / r.sampling_rate for r in recs]
     se_all = [int(round(t / dt)) for t in ts]
-    aligned = all(abs(s * dt - t) < 1e-9 * t and s >= 1 for s, t in zip(se_all, ts)) and len(set(se_all)) == 1
+    aligned = (all(abs(s * dt - t) < 1e-9 * t and s >= 1 for s, t in zip(se_all, ts, strict=True))
+               and len(set(se_all)) == 1)
     save_every = se_all[0] if aligned else 1
     duration = max((r.n - 1) / r.sampling_rate for r in recs)
     any_pulses = any(r.has_pulses for r in recs)

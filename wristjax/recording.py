@@ -154,7 +154,7 @@ class Recording:
     def has_pulses(self) -> bool:
         return any(k.startswith("amplitude_") for k in self.stim)
 
-    def replace(self, **changes) -> "Recording":
+    def replace(self, **changes) -> Recording:
         """Copy with fields changed (e.g. a filtered ``angular_rate``)."""
         return dataclasses.replace(self, **changes)
 
@@ -271,7 +271,8 @@ def _validate(src: str, columns: dict, meta: dict, row_lines=None) -> Recording:
             raise ValueError(f"{_where(src, row_lines, i)}: column '{c}' must lie in [0, 1], got {float(v[i]):g}")
         if kind == "gate" and np.any((v != 0) & (v != 1)):
             i = int(np.argmax((v != 0) & (v != 1)))
-            raise ValueError(f"{_where(src, row_lines, i)}: column '{c}' is an on/off gate (0 or 1), got {float(v[i]):g}")
+            raise ValueError(f"{_where(src, row_lines, i)}: column '{c}' is an on/off gate (0 or 1), "
+                             f"got {float(v[i]):g}")
         if kind != "excitation" and np.any(v < 0):
             i = int(np.argmax(v < 0))
             raise ValueError(f"{_where(src, row_lines, i)}: column '{c}' must be >= 0, got {float(v[i]):g}")
@@ -340,7 +341,7 @@ def load_recording(path) -> Recording:
             if len(cells) != len(header):
                 raise ValueError(f"{p}: line {lineno}: {len(cells)} values but the header has {len(header)} columns")
             vals = []
-            for c, x in zip(header, cells):
+            for c, x in zip(header, cells, strict=True):
                 if x == "" or x.lower() in ("nan", "na", "null"):
                     vals.append(np.nan)
                     continue
@@ -420,7 +421,7 @@ def save_recording(rec: Recording, path, *, units: dict | None = None) -> Path:
         fh.write("# units: " + ", ".join(f"{c}={units[c]}" for c in out if c != "time_s") + "\n")
         w = csv.writer(fh)
         w.writerow(list(out))
-        for row in zip(*out.values()):
+        for row in zip(*out.values(), strict=True):
             w.writerow([f"{x:.9g}" for x in row])
     return p
 
@@ -760,7 +761,8 @@ def synthetic_recording(params, protocol: Protocol, key, *, noise_std: float = 0
     k1, k2, k3 = jax.random.split(key, 3)
     n = t.shape[0]
     white = noise_std * np.asarray(jax.random.normal(k1, (n,)))
-    walk = bias + np.concatenate([[0.0], np.cumsum(bias_walk * math.sqrt(ts) * np.asarray(jax.random.normal(k2, (n - 1,))))])
+    steps = bias_walk * math.sqrt(ts) * np.asarray(jax.random.normal(k2, (n - 1,)))
+    walk = bias + np.concatenate([[0.0], np.cumsum(steps)])
     angle = None
     if angle_noise_std is not None:
         angle = theta + angle_noise_std * np.asarray(jax.random.normal(k3, (n,)))
