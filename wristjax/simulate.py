@@ -39,6 +39,7 @@ from .model import (
     muscle_steady_states,
     state_rates,
 )
+from .muscle import spindle_strain
 from .params import Params, validate_params
 from .statics import release_equilibrium
 
@@ -145,21 +146,34 @@ _RK4_B = np.array([1.0, 2.0, 2.0, 1.0]) / 6.0
 
 def _rk4_step(params, inputs, variant, y, t, dt, e_pulse, u_rf_del):
     """One classical RK4 step; the four stages run as a ``lax.scan`` so the right-hand
-    side is traced (and compiled) once.  Returns (y_new, step-average reflex output)."""
+    side is traced (and compiled) once.  Returns (y_new, step-average reflex output).
+
+    The step average of eq. (12), u_rf = max(k_rfs ε⁺ + k_rfd ε̇⁺, 0), is taken term by term:
+    the static part from the RK4-weighted stage values of ε⁺ = max(ε_if, 0), the dynamic part
+    EXACTLY as k_rfd (ε⁺(t + dt) - ε⁺(t)) / dt (ε̇⁺ is the time derivative of ε⁺).  A stage average
+    of ε̇⁺ itself is O(1) wrong on the step where a spindle turns taut (ε̇⁺ jumps there), which made
+    the reflexive model converge at first order (integrator study, section C).
+    """
 
     def stage(carry, cb):
-        acc, k_prev, u_acc = carry
+        acc, k_prev, e_acc = carry
         c, b = cb[0], cb[1]
         yy = {n: y[n] + c * dt * k_prev[n] for n in _CONT}
         u_h, e_dir, M_e = _muscle_inputs(params, inputs, t + c * dt)
         k, aux = state_rates(params, yy, u_h, e_dir + e_pulse, M_e, u_rf_del, variant)
         acc = {n: acc[n] + b * k[n] for n in _CONT}
-        return (acc, k, u_acc + b * aux["u_rf"]), None
+        return (acc, k, e_acc + b * jnp.maximum(aux["eps_if"], 0.0)), None
 
     zero = {n: jnp.zeros_like(y[n]) for n in _CONT}
     cb = jnp.stack([jnp.asarray(_RK4_A, y["theta"].dtype), jnp.asarray(_RK4_B, y["theta"].dtype)], 1)
-    (acc, _, u_avg), _ = lax.scan(stage, (zero, zero, jnp.zeros_like(y["a"])), cb)
+    (acc, _, e_avg), _ = lax.scan(stage, (zero, zero, jnp.zeros_like(y["a"])), cb)
     y_new = {n: y[n] + dt * acc[n] for n in _CONT}
+    if variant != "full":
+        return y_new, jnp.zeros_like(y["a"])
+    mp = params.muscles
+    e_old = jnp.maximum(spindle_strain(y["l_m"], y["l_if"], mp), 0.0)
+    e_new = jnp.maximum(spindle_strain(y_new["l_m"], y_new["l_if"], mp), 0.0)
+    u_avg = jnp.maximum(mp.k_rfs * e_avg + mp.k_rfd * (e_new - e_old) / dt, 0.0)
     return y_new, u_avg
 
 
