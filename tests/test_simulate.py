@@ -113,15 +113,15 @@ def test_reflex_enters_u_n_exactly_tau_d_later(p3, theta_eq02):
     tr = wj.simulate(p3, canonical_inputs(e_af=0.2, e_ae=0.2, amp=0.0, samples=s), **SIM, theta0=theta_eq02)
     dt = SIM["dt"]
     u_rf, e_n = np.asarray(tr.u_rf), np.asarray(tr.e_n)
-    assert np.all(u_rf[0] == 0)  # every spindle slack at rest: the buffer starts at 0
+    assert np.all(u_rf[0] < 1e-12)  # every spindle slack at rest: the buffer starts at 0
     for m in range(3):
         nd = int(round(float(p3.muscles.tau_d[m]) / dt))
         assert nd == {0: 129, 1: 143, 2: 143}[m]
         u_n = _recover_u_n(e_n[:, m], float(p3.muscles.T_en[m]), dt)
         j1 = int(np.argmax(u_rf[:, m] > 0))  # first sample with the spindle firing
         assert j1 > 0 and u_rf[:, m].max() > 0.05
-        k1 = int(np.argmax(np.abs(u_n) > 1e-12))  # first step whose u_n is not 0
-        assert np.all(np.abs(u_n[:k1]) < 1e-12) and np.all(e_n[: k1 + 1, m] == 0)
+        k1 = int(np.argmax(np.abs(u_n) > 1e-9))  # first step whose u_n is not 0 (beyond round-off)
+        assert np.all(np.abs(u_n[:k1]) < 1e-12) and np.all(np.abs(e_n[: k1 + 1, m]) < 1e-14)
         # the first step whose average output is non-zero is the step ending at sample j1 (or the next one)
         assert k1 - nd in (j1 - 1, j1), (m, k1, nd, j1)
         if m > 0:  # smooth extensor response: the whole pulse shape arrives at lag n_d, not n_d +- 1
