@@ -575,8 +575,8 @@ def _seg_root(params, u_h, M_e, P0, P1, variant):
     args = (params, u_h, M_e, P0, P1)
     one = jnp.ones((), _dtype(params))
     t = root_scalar(g, args, 0.0 * one, one, 0.5 * one, _ZT_ITERS, "chandrupatla")
-    g0 = lax.stop_gradient(g(0.0 * one, args))
-    g1 = lax.stop_gradient(g(one, args))
+    g01 = lax.stop_gradient(jax.vmap(g, in_axes=(0, None))(jnp.stack([0.0 * one, one]), args))  # one traced copy
+    g0, g1 = g01[0], g01[1]
     up = g1 >= g0  # orientation along the segment
     below0 = jnp.where(up, g0 >= 0.0, g0 <= 0.0)  # already past the root at t = 0
     above1 = jnp.where(up, g1 <= 0.0, g1 >= 0.0)
@@ -592,15 +592,16 @@ def _zero_torque_curve(params, u_h, M_e, n, variant):
     def m(ef, ee):
         return _m0(params, jnp.stack([ef, ee]), u_h, M_e, variant)
 
-    m00, m01, m10, m11 = (lax.stop_gradient(m(a, b)) for a, b in ((z, z), (z, o), (o, z), (o, o)))
+    corners = lax.stop_gradient(jax.vmap(m)(jnp.stack([z, z, o, o]), jnp.stack([z, o, z, o])))
+    m00, m01, m10, m11 = corners[0], corners[1], corners[2], corners[3]
     exists = (m01 <= 0.0) & (m10 >= 0.0)
     # start: on the e_af = 0 edge if the relaxed wrist flexes, else on the e_ae = 0 edge
-    s_left = _seg_root(params, u_h, M_e, jnp.stack([z, z]), jnp.stack([z, o]), variant)
-    s_bottom = _seg_root(params, u_h, M_e, jnp.stack([z, z]), jnp.stack([o, z]), variant)
+    # end: on the e_ae = 1 edge if (1, 1) flexes, else on the e_af = 1 edge (four edge solves, one vmap)
+    P0s = jnp.stack([jnp.stack([z, z]), jnp.stack([z, z]), jnp.stack([z, o]), jnp.stack([o, z])])
+    P1s = jnp.stack([jnp.stack([z, o]), jnp.stack([o, z]), jnp.stack([o, o]), jnp.stack([o, o])])
+    s_edges = jax.vmap(lambda a, b: _seg_root(params, u_h, M_e, a, b, variant))(P0s, P1s)
+    s_left, s_bottom, s_top, s_right = s_edges[0], s_edges[1], s_edges[2], s_edges[3]
     sig0 = jnp.where(m00 > 0.0, s_left, jnp.where(m00 < 0.0, s_bottom, z))
-    # end: on the e_ae = 1 edge if (1, 1) flexes, else on the e_af = 1 edge
-    s_top = _seg_root(params, u_h, M_e, jnp.stack([z, o]), jnp.stack([o, o]), variant)
-    s_right = _seg_root(params, u_h, M_e, jnp.stack([o, z]), jnp.stack([o, o]), variant)
     sig1 = 1.0 + jnp.where(m11 > 0.0, s_top, s_right)
     u = jnp.linspace(0.0, 1.0, n, dtype=dt)
     sig = sig0 + u * (sig1 - sig0)
