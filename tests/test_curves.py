@@ -55,7 +55,7 @@ def test_force_velocity_closed_form_continuity_and_limits():
         v = rng.uniform(-1.5 * vmax, 3 * vmax, 300)
         want = np.array([_fv_np(x, vmax) for x in v])
         np.testing.assert_allclose(C.force_velocity(v, vmax, VSH, VSHL, VML), want, rtol=1e-13, atol=1e-15)
-        fv = lambda x: C.force_velocity(x, vmax, VSH, VSHL, VML)  # noqa: E731
+        fv = lambda x, vmax=vmax: C.force_velocity(x, vmax, VSH, VSHL, VML)  # noqa: E731
         assert float(fv(0.0)) == 1.0
         h = 1e-9
         assert float(fv(-h)) == pytest.approx(1.0, abs=1e-8) and float(fv(h)) == pytest.approx(1.0, abs=1e-8)

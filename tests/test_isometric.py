@@ -48,7 +48,7 @@ def curves(p3, p5):
 
 
 def test_steady_states_are_converged(curves):
-    for fl, ex, ss in curves.values():
+    for _fl, _ex, ss in curves.values():
         assert np.max(np.abs(np.asarray(ss["residual"]))) < 1e-10
         assert np.all(np.asarray(ss["a"]) == 1.0)  # full activation
         assert np.all(np.asarray(ss["F"]) > 0)

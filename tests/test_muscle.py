@@ -44,7 +44,7 @@ def test_ce_velocity_matches_brentq(fcr):
         R = F_t[i] - float(C.passive_force(l_m[i], q["pe_sh"], q["pe_xm"]))
         vmax = float(C.v_max(a[i], q["v_vm"], q["v_rat"]))
 
-        def h(x):
+        def h(x, A=A, vmax=vmax, R=R):
             return A * float(C.force_velocity(x, vmax, q["v_sh"], q["v_shl"], q["v_ml"])) + q["d_ce"] * x - R
 
         ref = brentq(h, -1e5, 1e5, xtol=1e-14, rtol=1e-14, maxiter=500)
