@@ -148,7 +148,8 @@ def parse_sweep(data: dict, base_dir=".", source: str = "sweep") -> SweepSpec:
             kw["n"] = _num("sweep.n", s["n"], integer=True, lo=2, hi=2001)
         if "variant" in s:
             if s["variant"] not in ("full", "simplified", "no_muscle"):
-                raise ValueError(f"field sweep.variant must be 'full', 'simplified' or 'no_muscle', got {s['variant']!r}")
+                raise ValueError("field sweep.variant must be 'full', 'simplified' or 'no_muscle', "
+                                 f"got {s['variant']!r}")
             kw["variant"] = s["variant"]
         if "stiffness" in s:
             if s["stiffness"] not in ("implicit", "fd"):
