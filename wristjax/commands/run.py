@@ -52,21 +52,27 @@ def _stage_sensitivity(params, out: Path, args) -> list[str]:
     return ["sensitivity: " + line for line in run_study(params, out, log=progress)]
 
 
-# (name, function(params, out_dir, args) -> summary lines)
+# (name, function(params, out_dir, args) -> summary lines, part of the default run?)
+# The sensitivity studies compile for several minutes on a 2-core CPU, so they run only
+# when asked for (--all or --only sensitivity).
 STAGES = [
-    ("maps", _stage_maps),
-    ("simulation", _stage_simulation),
-    ("tremor", _stage_tremor),
-    ("sensitivity", _stage_sensitivity),
+    ("maps", _stage_maps, True),
+    ("simulation", _stage_simulation, True),
+    ("tremor", _stage_tremor, True),
+    ("sensitivity", _stage_sensitivity, False),
 ]
 
 
 def register(sub) -> None:
     p = sub.add_parser("run", help="the main job on the defaults: every study, with figures, into --out",
-                       description="Run the main job: " + "; ".join(n for n, _ in STAGES) + ".")
+                       description="Run the main job: " + "; ".join(n for n, _, d in STAGES if d)
+                       + " (add the slower stages with --all or --only).")
     add_params_options(p)
     p.add_argument("--out", type=Path, default=Path("results"), help="results folder (default: %(default)s)")
-    p.add_argument("--only", default=None, help="comma-separated subset of stages: " + ", ".join(n for n, _ in STAGES))
+    p.add_argument("--only", default=None, help="comma-separated subset of stages: " + ", ".join(n for n, _, _ in STAGES))
+    p.add_argument("--all", action="store_true",
+                   help="also run the stages that are off by default: "
+                        + ", ".join(n for n, _, d in STAGES if not d))
     p.set_defaults(func=run)
 
 
@@ -75,8 +81,13 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     only = None if args.only is None else {s.strip() for s in args.only.split(",")}
     summary = []
-    for name, fn in STAGES:
+    unknown = set() if only is None else only - {n for n, _, _ in STAGES}
+    if unknown:
+        raise ValueError(f"--only: unknown stage(s) {sorted(unknown)}; known: {[n for n, _, _ in STAGES]}")
+    for name, fn, default in STAGES:
         if only is not None and name not in only:
+            continue
+        if only is None and not (default or args.all):
             continue
         t0 = time.time()
         progress(f"stage '{name}' ...")
