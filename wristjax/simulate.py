@@ -57,7 +57,8 @@ class Trajectory:
     ``M_mtf``, ``M_mte``, ``M_p``, ``M_g``, ``M_e`` [N·m]; (T, M) per muscle for
     ``e_n``, ``e_at``, ``e_a`` (FES excitation), ``e_m`` (total excitation), ``a``,
     ``l_m`` (CE length / l0; rigid length for the simplified model), ``l_if``,
-    ``a_if``, ``eps_t`` (tendon strain), ``eps_if`` (spindle strain), ``u_rf``
+    ``a_if``, ``eps_t`` (tendon strain), ``eps_if`` (raw sensory-region strain, negative while the
+    spindle is slack; the spindle reports max(eps_if, 0)), ``u_rf``
     (reflex output before the delay), ``F`` [N], ``moment`` [N·m] (signed).
     Batched simulations add leading batch axes.
     """
