@@ -202,9 +202,7 @@ def _fig5(params, out, cfg, A, f, T, np, write_json):
 
 
 def _maps(params, out, cfg, A, curve, T, np):
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-
-    from wristjax.io import save_figure, write_csv, write_npz  # noqa: PLC0415
+    from wristjax.io import write_csv, write_npz  # noqa: PLC0415
 
     c = cfg["maps"]
     u = _grid(c["u_c0"], "maps.u_c0")
@@ -233,33 +231,17 @@ def _maps(params, out, cfg, A, curve, T, np):
         + f"; tremor amplitude {A} N·m; attenuation = theta amplitude / no-muscle theta amplitude; "
         "amplitudes rad and rad/s; k_c N·m/rad; zero-torque curve: " + m.curve_source))
     # figures
-    fig, ax = plt.subplots(figsize=(6, 4))
-    picks = sorted({0, len(fr) // 2, len(fr) - 1})
     styles = {"full": "r", "simplified": "g", "reduced": "b"}
-    for v in m.metrics:
-        for j, ls in zip(picks, ("-", "--", ":")):
-            ax.plot(m.u_c0, m.attenuation[v][:, j], color=styles.get(v, "k"), linestyle=ls, marker=".",
-                    label=f"{v}, {fr[j]:.1f} Hz")
-    ax.set_xlabel("co-contraction level u_c0 (along the zero-torque curve)")
-    ax.set_ylabel("attenuation ratio θ / θ(no muscle)")
-    ax.axhline(1.0, color="0.5", lw=0.8)
-    ax.set_ylim(bottom=0)
-    ax.set_title(f"tremor {A} N·m: below 1 = attenuated, above 1 = amplified", fontsize=9)
-    ax.legend(fontsize=7)
-    save_figure(fig, out / "attenuation_vs_u_c0.png")
-    fig, ax = plt.subplots(figsize=(6, 4))
-    picks = sorted({0, len(u) // 2, len(u) - 1})
-    for v in m.metrics:
-        for i, ls in zip(picks, ("-", "--", ":")):
-            ax.plot(m.frequency, m.attenuation[v][i], color=styles.get(v, "k"), linestyle=ls, marker=".",
-                    label=f"{v}, u_c0 = {u[i]:.2f}")
-    ax.set_xlabel("tremor frequency [Hz]")
-    ax.set_ylabel("attenuation ratio θ / θ(no muscle)")
-    ax.axhline(1.0, color="0.5", lw=0.8)
-    ax.set_ylim(bottom=0)
-    ax.set_title(f"tremor {A} N·m: below 1 = attenuated, above 1 = amplified", fontsize=9)
-    ax.legend(fontsize=7)
-    save_figure(fig, out / "attenuation_vs_frequency.png")
+    title = f"tremor {A} N·m: below 1 = attenuated, above 1 = amplified"
+    picks_f = sorted({0, len(fr) // 2, len(fr) - 1})
+    _attenuation_figure(m.u_c0, {v: [(m.attenuation[v][:, j], f"{v}, {fr[j]:.1f} Hz") for j in picks_f]
+                                 for v in m.metrics}, styles,
+                        "co-contraction level u_c0 (along the zero-torque curve)", title,
+                        out / "attenuation_vs_u_c0.png")
+    picks_u = sorted({0, len(u) // 2, len(u) - 1})
+    _attenuation_figure(m.frequency, {v: [(m.attenuation[v][i], f"{v}, u_c0 = {u[i]:.2f}") for i in picks_u]
+                                      for v in m.metrics}, styles, "tremor frequency [Hz]", title,
+                        out / "attenuation_vs_frequency.png")
     n_sim = len(u) * len(fr) * len(m.metrics) + len(fr)
     lines = [f"attenuation maps: {n_sim} simulations in {dt_run:.0f} s (incl. compilation); grid u_c0 "
              f"{u.min():.2f}..{u.max():.2f} ({len(u)}), f {fr.min():.1f}..{fr.max():.1f} Hz ({len(fr)})"]
@@ -339,3 +321,22 @@ def _fes(params, out, cfg, f, T, np, jax):
             f"ω amplitude {float(m0.omega_amplitude):.3f} rad/s without, {float(m1.omega_amplitude):.3f} rad/s "
             f"with co-contraction (e_af={e_af:.2f}, e_ae={e_ae:.3f}): ratio {ratio:.3f}; dominant frequency "
             f"{float(m0.dominant_frequency):.2f} Hz / {float(m1.dominant_frequency):.2f} Hz"]
+
+
+def _attenuation_figure(x, series, styles, xlabel, title, path):
+    """Attenuation ratio curves (up to three line styles per variant) against ``x``, saved to ``path``."""
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    from ..io import save_figure  # noqa: PLC0415
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for v, curves in series.items():
+        for (y, label), ls in zip(curves, ("-", "--", ":"), strict=False):
+            ax.plot(x, y, color=styles.get(v, "k"), linestyle=ls, marker=".", label=label)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("attenuation ratio θ / θ(no muscle)")
+    ax.axhline(1.0, color="0.5", lw=0.8)
+    ax.set_ylim(bottom=0)
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7)
+    save_figure(fig, path)
