@@ -155,6 +155,22 @@ def test_spindle_static_strain_solves_its_balance(fcr):
     assert float(_spindle(jnp.asarray(1.1), 0.0, fcr)) > 0.0  # reports stretch beyond
 
 
+def test_steady_state_spindle_agrees_with_its_own_solve(p3):
+    """The steady state parametrises the spindle by l_if (explicit); the nested solve at its l_m agrees."""
+    th = jnp.asarray(rng.uniform(-1.2, 1.2, 64))
+    e = jnp.asarray(rng.uniform(0.0, 1.0, 64) ** 2)
+    for j, u_h in ((0, 0.0), (1, 0.0), (2, 0.0), (0, 0.3), (2, 0.6)):
+        mp = _one(p3, j)
+        ss = jax.vmap(lambda t, a, mp=mp, u_h=u_h: _steady(t, a, u_h, mp, "full"))(th, e)
+        eps = jax.vmap(lambda lm, mp=mp, u_h=u_h: _spindle(lm, u_h, mp))(ss["l_m"])
+        np.testing.assert_allclose(np.asarray(ss["eps_if"]), np.asarray(eps), atol=1e-10)
+        if u_h == 0.0:
+            slack = np.asarray(ss["l_m"]) <= 1.0
+            assert np.all(np.asarray(ss["eps_if"])[slack] == 0.0)
+        else:
+            assert np.all(np.asarray(ss["eps_if"]) > 0.0)  # an active intrafusal fibre keeps it taut
+
+
 # ------------------------------------------------------------------ regularisation
 def test_regularisation_does_not_matter_for_active_muscles(fcr):
     """CE velocity with d_ce and d_ce/3 at a >= 0.05 (MODEL.md §2): the solve barely depends on d."""

@@ -15,6 +15,12 @@ l_m = (1 - φ) l_if + φ (1 + ε_if), with l_if the intrafusal CE length in unit
 its optimum (1 - φ) l0 and ε_if the strain of the sensory region.  Its CE velocity
 is solved like the extrafusal one.  Intrafusal activation follows the descending
 drive (α-γ co-activation), not FES.  The spindle reports max(ε_if, 0).
+
+Steady state (:func:`steady_state`): one bracketed Newton solve per muscle, in the
+intrafusal length l_if.  Given l_if, the resting spindle's strain and the fibre
+length are explicit (ε_if = F_s^{-1}(a_if f_l(l_if) + F_pe(l_if)), l_m = (1 - φ) l_if
++ φ (1 + ε_if)), so no solve is nested in another; this made the steady state about
+20× cheaper than solving ε_if(l_m) inside a solve for l_m (benchmarks/bench_maps.py).
 """
 
 from __future__ import annotations
@@ -46,7 +52,7 @@ __all__ = [
 
 _V_ITERS = 8
 _EPS_ITERS = 12
-_LM_ITERS = 12
+_LIF_ITERS = 10
 
 
 # ---------------------------------------------------------------------------------------
@@ -161,22 +167,30 @@ def spindle_static_strain(l_m, a_if, mp):
     return jnp.where(g0 >= 0.0, 0.0, eps)
 
 
-def _activation_static(l_m, e_a, u_h, a_if, mp):
-    eps_if = spindle_static_strain(l_m, a_if, mp)
+def _spindle_from_lif(l_if, a_if, mp):
+    """Sensory strain ε_if >= 0 and fibre length l_m of a spindle in balance at intrafusal length l_if.
+
+    With the intrafusal CE at rest its force a_if f_l(l_if) + F_pe(l_if) is carried by
+    the sensory region, so ε_if = F_s^{-1}(that force) (closed form, eq. (9) inverted;
+    0 when the force is 0: a passive spindle with l_if <= 1 is slack), and
+    l_m = (1 - φ) l_if + φ (1 + ε_if).  This explicit map replaces a nested solve.
+    """
+    F_if = a_if * force_length(l_if, a_if, mp.l_sh, mp.l_oo, mp.l_shft) + passive_force(l_if, mp.pe_sh, mp.pe_xm)
+    eps_if = tendon_force_inverse(F_if, mp.se_sh, mp.eps0_if)
+    l_m = (1.0 - mp.phi_if) * l_if + mp.phi_if * (1.0 + eps_if)
+    return l_m, eps_if
+
+
+def _static_activation(eps_if, e_a, u_h, mp):
     u_rf = jnp.maximum(mp.k_rfs * eps_if, 0.0)
-    return jnp.clip(u_h + u_rf + e_a, 0.0, 1.0), eps_if, u_rf
+    return jnp.clip(u_h + u_rf + e_a, 0.0, 1.0), u_rf
 
 
-def _q_fibre(l_m, args):
+def _q_fibre(l_if, args):
+    """Fibre force balance (/F0) at steady state, as a function of the intrafusal length l_if."""
     theta, e_a, u_h, a_if, mp = args
-    eps = tendon_strain(l_m, theta, mp)
-    a, _, _ = _activation_static(l_m, e_a, u_h, a_if, mp)
-    return (tendon_force(eps, mp.se_sh, mp.eps0_se) - a * force_length(l_m, a, mp.l_sh, mp.l_oo, mp.l_shft)
-            - passive_force(l_m, mp.pe_sh, mp.pe_xm))
-
-
-def _q_fibre_noreflex(l_m, args):
-    theta, a, mp = args
+    l_m, eps_if = _spindle_from_lif(l_if, a_if, mp)
+    a, _ = _static_activation(eps_if, e_a, u_h, mp)
     eps = tendon_strain(l_m, theta, mp)
     return (tendon_force(eps, mp.se_sh, mp.eps0_se) - a * force_length(l_m, a, mp.l_sh, mp.l_oo, mp.l_shft)
             - passive_force(l_m, mp.pe_sh, mp.pe_xm))
@@ -205,17 +219,26 @@ def steady_state(theta, e_a, u_h, mp, variant: str = "full"):
     r = moment_arm(theta, mp.lmt_coef)
     l_rigid = rigid_fibre_length(theta, mp)
     if variant == "full":
+        # One bracketed solve in the intrafusal length l_if: the spindle balance is explicit
+        # in l_if (see _spindle_from_lif), so no solve is nested in another.
+        phi = mp.phi_if
         args = (theta, e_a, u_h, a_if, mp)
         F_hi = 1.0 + passive_force(l_rigid, mp.pe_sh, mp.pe_xm)
         eps_lo = tendon_force_inverse(F_hi + 1e-9, mp.se_sh, mp.eps0_se)
-        l_lo = l_rigid - eps_lo * mp.l_ts / mp.l0
+        l_lo = l_rigid - eps_lo * mp.l_ts / mp.l0  # tendon force above any fibre force: q > 0
+        lif_hi = (l_rigid - phi) / (1.0 - phi)  # l_m(lif_hi) >= l_rigid: slack tendon, q <= 0
+        eps_if_max = tendon_force_inverse(a_if + passive_force(lif_hi, mp.pe_sh, mp.pe_xm), mp.se_sh, mp.eps0_if)
+        lif_lo = (l_lo - phi * (1.0 + eps_if_max)) / (1.0 - phi)  # l_m(lif_lo) <= l_lo
         # initial guess: tendon stretched by the force at the rigid length (no reflex)
         a0 = jnp.clip(u_h + e_a, 0.0, 1.0)
         F_g = a0 * force_length(l_rigid, a0, mp.l_sh, mp.l_oo, mp.l_shft) + passive_force(
             l_rigid, mp.pe_sh, mp.pe_xm)
         x0 = l_rigid - tendon_force_inverse(F_g, mp.se_sh, mp.eps0_se) * mp.l_ts / mp.l0
-        l_m = root_scalar(_q_fibre, args, l_lo, l_rigid, x0, _LM_ITERS, "chandrupatla")
-        a, eps_if, u_rf = _activation_static(l_m, e_a, u_h, a_if, mp)
+        _, eps_g = _spindle_from_lif((x0 - phi) / (1.0 - phi), a_if, mp)
+        lif0 = (x0 - phi * (1.0 + eps_g)) / (1.0 - phi)
+        l_if = root_scalar(_q_fibre, args, lif_lo, lif_hi, lif0, _LIF_ITERS, "newton")
+        l_m, eps_if = _spindle_from_lif(l_if, a_if, mp)
+        a, u_rf = _static_activation(eps_if, e_a, u_h, mp)
         eps_t = tendon_strain(l_m, theta, mp)
         F_norm = tendon_force(eps_t, mp.se_sh, mp.eps0_se)
         residual = F_norm - a * force_length(l_m, a, mp.l_sh, mp.l_oo, mp.l_shft) - passive_force(
@@ -230,7 +253,7 @@ def steady_state(theta, e_a, u_h, mp, variant: str = "full"):
         residual = jnp.zeros_like(theta)
         if variant == "no_muscle":
             F_norm = jnp.zeros_like(F_norm)
-    l_if = (l_m - mp.phi_if * (1.0 + eps_if)) / (1.0 - mp.phi_if)
+        l_if = (l_m - mp.phi_if * (1.0 + eps_if)) / (1.0 - mp.phi_if)
     F = mp.F0 * F_norm
     return dict(l_m=l_m, l_if=l_if, a=a, a_if=a_if, e_n=u_h + u_rf, eps_if=eps_if, u_rf=u_rf,
                 eps_t=eps_t, F_norm=F_norm, F=F, r=r, moment=F * r, residual=residual)
