@@ -130,8 +130,7 @@ def _random_params(rng):
                      pronation=rng.choice([0.0, np.pi / 2, np.pi]))
 
 
-@pytest.mark.slow  # compiles the map for traced parameters (~25 s quiet)
-def test_random_parameters_no_silent_failures():
+def test_random_parameters_no_silent_failures():  # ~14 s quiet
     """Seeded random parameter sets: no NaN, and every 'converged' flag verified independently."""
     rng = np.random.default_rng(20260)
     f = jax.jit(lambda p: wj.equilibrium_map(p, 3))
@@ -156,6 +155,19 @@ def test_random_parameters_no_silent_failures():
         lim = (st == AT_FLEXION_LIMIT) | (st == AT_EXTENSION_LIMIT)
         assert np.all(np.sign(net[lim]) == np.where(st[lim] == AT_FLEXION_LIMIT, 1, -1))
     assert n_conv > 0
+
+
+def test_float32_map_uses_a_dtype_aware_tolerance(emap):
+    """float32 maps: same statuses as float64 (default tol = sqrt(eps) N·m), θ* within 1e-4 rad."""
+    m64 = emap
+    m32 = wj.equilibrium_map(wj.default_params(dtype=jnp.float32), N_MAP)
+    assert m32.theta.dtype == jnp.float32
+    np.testing.assert_array_equal(np.asarray(m32.status), np.asarray(m64.status))
+    assert np.asarray(m32.converged).sum() >= 5
+    assert np.max(np.abs(np.asarray(m32.theta, np.float64) - np.asarray(m64.theta))) < 1e-4
+    conv = np.asarray(m64.converged)
+    assert np.max(np.asarray(m32.residual)[conv]) <= wj.equilibrium.default_tol(jnp.float32)
+    assert wj.equilibrium.default_tol(jnp.float64) == pytest.approx(1.49e-8, rel=1e-2)
 
 
 def test_bad_inputs_raise_naming_argument():

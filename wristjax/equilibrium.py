@@ -4,7 +4,7 @@ Public API (MODEL.md §6; all SI units; every function jit/vmap-able and
 differentiable with respect to every parameter):
 
 * ``solve_equilibrium(params, e_af, e_ae, *, u_h=None, M_e=0.0, variant="full",
-  stiffness_method="implicit", fd_step=1e-4, n_scan=24, n_polish=2, tol=1e-8)
+  stiffness_method="implicit", fd_step=1e-4, n_scan=24, n_polish=3, tol=None)
   -> Equilibrium``: for FES co-activations of any (broadcastable) shapes, the stable
   equilibrium angle reached on release from θ = 0, its residual, ``converged``,
   ``status`` (0 converged / 1 rests at the flexion limit / 2 rests at the extension
@@ -63,6 +63,7 @@ __all__ = [
     "AT_FLEXION_LIMIT",
     "AT_EXTENSION_LIMIT",
     "FAILED",
+    "default_tol",
 ]
 
 STATIC_VARIANTS = ("full", "simplified", "no_muscle")
@@ -317,6 +318,7 @@ def _finish_point(params, e_a, u_h, M_e, grid, mg, variant, n_scan, n_polish, to
     residual = cst(jnp.abs(net))
     finite = jnp.isfinite(theta) & jnp.isfinite(residual) & jnp.isfinite(k_total)
     stable = k_total > 0.0
+    tol = default_tol(_dtype(params)) if tol is None else tol
     status = jnp.where(at_limit, jnp.where(flex, AT_FLEXION_LIMIT, AT_EXTENSION_LIMIT),
                        jnp.where((residual <= tol) & stable, CONVERGED, FAILED))
     status = jnp.where(finite, status, FAILED).astype(jnp.int32)
@@ -337,9 +339,18 @@ def _options(variant, stiffness_method, fd_step, n_scan, n_polish, tol):
         raise ValueError(f"n_scan must be an int >= 2, got {n_scan!r}")
     if not (isinstance(n_polish, int) and n_polish >= 0):
         raise ValueError(f"n_polish must be an int >= 0, got {n_polish!r}")
-    if not (isinstance(tol, (int, float)) and tol > 0):
-        raise ValueError(f"tol must be a positive moment in N·m, got {tol!r}")
-    return (variant, stiffness_method, float(fd_step), int(n_scan), int(n_polish), float(tol))
+    if tol is not None and not (isinstance(tol, (int, float)) and tol > 0):
+        raise ValueError(f"tol must be a positive moment in N·m (or None for the dtype default), got {tol!r}")
+    return (variant, stiffness_method, float(fd_step), int(n_scan), int(n_polish), None if tol is None else float(tol))
+
+
+def default_tol(dtype) -> float:
+    """Default convergence tolerance on |net moment| [N·m]: sqrt(machine eps of ``dtype``) × 1 N·m.
+
+    1.5e-8 N·m in float64 (solves reach ~1e-12), 3.5e-4 N·m in float32 (solves reach ~1e-4:
+    the nested steady states lose a few digits), so float32 maps are not all "failed".
+    """
+    return float(np.sqrt(np.finfo(np.dtype(dtype)).eps))
 
 
 @partial(jax.jit, static_argnums=(5,))
@@ -366,7 +377,7 @@ def _to_result(rows, e_af, e_ae, shape):
 
 def solve_equilibrium(params, e_af, e_ae, *, u_h=None, M_e=0.0, variant: str = "full",
                       stiffness_method: str = "implicit", fd_step: float = 1e-4, n_scan: int = 24,
-                      n_polish: int = 3, tol: float = 1e-8) -> Equilibrium:
+                      n_polish: int = 3, tol: float | None = None) -> Equilibrium:
     """Stable static equilibria and stiffnesses for a batch of FES co-activations (MODEL.md §6).
 
     For each co-activation c = (e_af, e_ae) (the FES excitations of the flexor and the
@@ -388,7 +399,8 @@ def solve_equilibrium(params, e_af, e_ae, *, u_h=None, M_e=0.0, variant: str = "
         stiffness_method: "implicit" (exact total derivative through the solves) or "fd" (the
             paper's perturbation: central difference of the settled moments, step ``fd_step`` [rad]).
         n_scan, n_polish: scan cells per side and Newton steps (static ints).
-        tol: |net moment| [N·m] below which a root counts as converged.
+        tol: |net moment| [N·m] below which a root counts as converged (default
+            :func:`default_tol` of the parameters' dtype: 1.5e-8 in float64, 3.5e-4 in float32).
 
     Returns:
         :class:`Equilibrium` with fields of the broadcast shape (per-muscle fields add (M,)).
@@ -525,7 +537,7 @@ def _equilibrium_map(params, n, u_h, M_e, opts):
 
 def equilibrium_map(params, n: int = 101, *, u_h=None, M_e=0.0, variant: str = "full",
                     stiffness_method: str = "implicit", fd_step: float = 1e-4, n_scan: int = 24,
-                    n_polish: int = 3, tol: float = 1e-8) -> Equilibrium:
+                    n_polish: int = 3, tol: float | None = None) -> Equilibrium:
     """Equilibria and stiffnesses on the n×n co-activation grid e_af, e_ae ∈ [0, 1] (paper Figs. 6-7).
 
     Same answers as :func:`solve_equilibrium` on the grid points (``e_af`` along axis 0,
@@ -626,7 +638,7 @@ def _zero_torque_curve(params, u_h, M_e, n, variant):
     length = s_len[-1]
     u_c0 = s_len / jnp.where(length > 0.0, length, 1.0)
     scale = 1.0 + jnp.abs(m10) + jnp.abs(m01)
-    valid = exists & (res <= 1e-9 * scale)
+    valid = exists & (res <= 0.1 * default_tol(dt) * scale)  # 1.5e-9·scale in float64
     return ZeroTorqueCurve(u_c0=u_c0, sigma=sig, e_af=e_af, e_ae=e_ae, theta=jnp.zeros_like(sig), residual=res,
                            k_mtf=k_mtf, k_mte=k_mte, k_c=k_mtf + k_mte, k_total=k_tot, stable=k_tot > 0.0,
                            valid=valid, length=length, exists=exists)
@@ -746,7 +758,7 @@ def device_mesh(devices=None, axis: str = "points"):
 
 def sharded_equilibrium_map(params, n: int = 101, *, mesh=None, u_h=None, M_e=0.0, variant: str = "full",
                             stiffness_method: str = "implicit", fd_step: float = 1e-4, n_scan: int = 24,
-                            n_polish: int = 3, tol: float = 1e-8) -> Equilibrium:
+                            n_polish: int = 3, tol: float | None = None) -> Equilibrium:
     """:func:`equilibrium_map` with the n² grid points split over the devices of ``mesh``.
 
     The points are padded to a multiple of the device count and processed by
