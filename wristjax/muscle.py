@@ -29,7 +29,6 @@ import jax.numpy as jnp
 
 from .curves import (
     force_length,
-    force_velocity,
     passive_force,
     tendon_force,
     tendon_force_inverse,
