@@ -80,7 +80,8 @@ class Equilibrium:
     Batch shape ``B`` = the broadcast shape of ``e_af`` and ``e_ae``.  Fields of shape ``B``:
     ``e_af``, ``e_ae`` (FES excitations of the two channels), ``theta`` [rad] (the stable
     equilibrium reached on release from θ = 0; the limit angle when none lies in the range),
-    ``residual`` [N·m] (|net moment| at ``theta``, evaluated after the last solver step),
+    ``residual`` [N·m] (|net moment| at ``theta``, evaluated after the last solver step, plus
+    Σ_i |F0_i r_i × muscle i's own force-balance residual|: an upper bound on the net-moment error),
     ``converged`` (bool), ``status`` (int: 0 converged, 1 no equilibrium in range, rests at the
     flexion limit, 2 same at the extension limit, 3 solver failed), ``stable`` (bool,
     dM_net/dθ < 0 at ``theta``), ``multiple`` (bool: the scan saw more than one stable root in
@@ -218,11 +219,14 @@ def _net_terms(params, theta, ss, M_e):
     return jnp.sum(ss["moment"], -1) - passive_moment(theta, 0.0, jp) + gravity_moment(theta, jp) + M_e
 
 
-def _ss_and_slope(params, theta, e_a, u_h, M_e, variant):
-    """Steady states at θ and their total θ-derivatives (one jvp), plus net moment and slope."""
+def _ss_and_slope(params, theta, e_a, u_h, M_e, variant, guess=None):
+    """Steady states at θ and their total θ-derivatives (one jvp), plus net moment and slope.
+
+    ``guess``: optional (M,) warm start for the muscles' solves (their l_if at a nearby θ).
+    """
 
     def fn(th):
-        ss = muscle_steady_states(params, th, e_a, u_h, variant)
+        ss = muscle_steady_states(params, th, e_a, u_h, variant, guess)
         return ss, _net_terms(params, th, ss, M_e)
 
     (ss, net), (dss, dnet) = jax.jvp(fn, (theta,), (jnp.ones_like(theta),))
@@ -255,8 +259,13 @@ def _scan_grid(params, n_scan):
 # ---------------------------------------------------------------------------------------
 # the per-point solve: bracket from a scan, safeguarded Newton polish, final evaluation
 # ---------------------------------------------------------------------------------------
-def _finish_point(params, e_a, u_h, M_e, grid, mg, variant, n_scan, n_polish, tol, stiffness_method, fd_step):
-    """One co-activation from its scan values ``mg`` (net moment on ``grid``) to an Equilibrium row."""
+def _finish_point(params, e_a, u_h, M_e, grid, mg, variant, n_scan, n_polish, tol, stiffness_method, fd_step,
+                  lif_grid=None):
+    """One co-activation from its scan values ``mg`` (net moment on ``grid``) to an Equilibrium row.
+
+    ``lif_grid``: optional (M, G) intrafusal lengths of the muscles on ``grid`` (from the scan);
+    when given, the first polish step starts the muscle solves from their interpolation.
+    """
     jp = params.joint
     f = NET_MOMENT[variant]
     args = (params, e_a, u_h, M_e)
@@ -278,24 +287,34 @@ def _finish_point(params, e_a, u_h, M_e, grid, mg, variant, n_scan, n_polish, to
     n_stable = jnp.sum((mg[:-1] > 0.0) & (mg[1:] <= 0.0))
     cst = lax.stop_gradient
 
-    def body(_, st):
-        x, lo, hi = st
-        _, _, fx, dfx = _ss_and_slope(cst(params), x, cst(e_a), cst(u_h), cst(M_e), variant)
+    def step(x, lo, hi, guess):
+        ss, _, fx, dfx = _ss_and_slope(cst(params), x, cst(e_a), cst(u_h), cst(M_e), variant, guess)
         lo = jnp.where(fx >= 0.0, x, lo)
         hi = jnp.where(fx <= 0.0, x, hi)
         xn = x - fx / jnp.where(dfx != 0.0, dfx, -1.0)
         ok = (dfx < 0.0) & (xn >= lo) & (xn <= hi) & jnp.isfinite(xn)
         xn = jnp.where(ok, xn, 0.5 * (lo + hi))
         xn = jnp.where(fx == 0.0, x, xn)
-        return xn, lo, hi
+        return xn, lo, hi, ss["l_if"]
 
-    x, _, _ = lax.fori_loop(0, n_polish, body, (cst(x0), cst(lo), cst(hi)))
+    # the first step solves the muscles cold; the others start from the previous step's l_if.
+    # Without a crossing the polish is pinned at the limit (so its warm start is the limit's state).
     lim = jnp.where(flex, jp.theta_max, jp.theta_min)
     at_limit = ~any_cross
+    x0, lo, hi = (jnp.where(at_limit, lim, v) for v in (x0, lo, hi))
+    x, lo, hi = cst(x0), cst(lo), cst(hi)
+    guess = None
+    if lif_grid is not None:
+        side_lif = jnp.where(flex, lif_grid[:, n_scan:], lif_grid[:, n_scan::-1])
+        w = (x0 - a_) / jnp.where(b_ != a_, b_ - a_, 1.0)
+        guess = cst(jnp.where(at_limit, side_lif[:, -1], side_lif[:, j] + w * (side_lif[:, j + 1] - side_lif[:, j])))
+    if n_polish > 0:
+        x, lo, hi, guess = step(x, lo, hi, guess)
+        x, lo, hi, guess = lax.fori_loop(1, n_polish, lambda _, st: step(*st), (x, lo, hi, guess))
     x = jnp.where(at_limit, lim, x)
     theta = _ift(f, x, args)
     theta = jnp.where(at_limit, cst(lim), theta)
-    ss, dss, net, dnet = _ss_and_slope(params, theta, e_a, u_h, M_e, variant)
+    ss, dss, net, dnet = _ss_and_slope(params, theta, e_a, u_h, M_e, variant, None if guess is None else cst(guess))
     if stiffness_method == "fd":
         ssp = muscle_steady_states(params, theta + fd_step, e_a, u_h, variant)
         ssm = muscle_steady_states(params, theta - fd_step, e_a, u_h, variant)
@@ -315,7 +334,9 @@ def _finish_point(params, e_a, u_h, M_e, grid, mg, variant, n_scan, n_polish, to
     k_naive = jnp.sum(-dF * ss["r"], -1)
     M_mtf = jnp.sum(jnp.where(roles, ss["moment"], 0.0), -1)
     M_mte = -jnp.sum(jnp.where(roles, 0.0, ss["moment"]), -1)
-    residual = cst(jnp.abs(net))
+    # |net moment| plus the moment equivalent of every muscle's own force-balance error, so that a
+    # muscle solve that did not converge cannot hide behind a small net moment
+    residual = cst(jnp.abs(net) + jnp.sum(jnp.abs(ss["residual"] * params.muscles.F0 * ss["r"]), -1))
     finite = jnp.isfinite(theta) & jnp.isfinite(residual) & jnp.isfinite(k_total)
     stable = k_total > 0.0
     tol = default_tol(_dtype(params)) if tol is None else tol
@@ -491,16 +512,18 @@ def stiffness(params, theta, e_af, e_ae, *, u_h=None, M_e=0.0, variant: str = "f
 # the map over the co-activation grid (separable scan)
 # ---------------------------------------------------------------------------------------
 def _muscle_tables(params, levels, grid, u_h, variant):
-    """Per-muscle settled moments on (levels × grid): shape (M, L, G).
+    """Per-muscle settled moments and intrafusal lengths on (levels × grid): two (M, L, G) arrays.
 
     The net moment is separable: muscle i only sees its own channel's excitation, so the
-    scan of the whole n×n grid needs M·n·G steady states instead of n²·M·G.
+    scan of the whole n×n grid needs M·n·G steady states instead of n²·M·G.  The lengths
+    warm-start each point's polish.
     """
     from .muscle import steady_state  # noqa: PLC0415
 
     def one_muscle(mp, uh):
         def at(e, th):
-            return steady_state(th, e, uh, mp, variant)["moment"]
+            ss = steady_state(th, e, uh, mp, variant)
+            return ss["moment"], ss["l_if"]
 
         return jax.vmap(lambda e: jax.vmap(lambda th: at(e, th))(grid))(levels)
 
@@ -512,7 +535,7 @@ def _map_rows(params, ef_idx, ee_idx, levels, u_h, M_e, opts):
     variant, method, fd_step, n_scan, n_polish, tol = opts
     grid = _scan_grid(params, n_scan)
     jp = params.joint
-    T = lax.stop_gradient(_muscle_tables(params, levels, grid, u_h, variant))  # (M, L, G)
+    T, T_lif = lax.stop_gradient(_muscle_tables(params, levels, grid, u_h, variant))  # (M, L, G) each
     ch = np.asarray(params.muscles.channels)
     base = -passive_moment(grid, 0.0, jp) + gravity_moment(grid, jp) + M_e
 
@@ -521,7 +544,7 @@ def _map_rows(params, ef_idx, ee_idx, levels, u_h, M_e, opts):
         mg = jnp.sum(T[jnp.arange(len(ch)), idx, :], 0) + base
         e_a = levels[idx]
         return _finish_point(params, e_a, u_h, M_e, grid, lax.stop_gradient(mg), variant, n_scan, n_polish, tol,
-                             method, fd_step)
+                             method, fd_step, lif_grid=T_lif[jnp.arange(len(ch)), idx, :])
 
     return jax.vmap(one)(ef_idx, ee_idx)
 

@@ -50,6 +50,7 @@ __all__ = [
 
 _EPS_ITERS = 12
 _LIF_ITERS = 10
+_LIF_ITERS_WARM = 4
 
 
 # ---------------------------------------------------------------------------------------
@@ -197,7 +198,7 @@ def _q_fibre(l_if, args):
             - passive_force(l_m, mp.pe_sh, mp.pe_xm))
 
 
-def steady_state(theta, e_a, u_h, mp, variant: str = "full"):
+def steady_state(theta, e_a, u_h, mp, variant: str = "full", guess=None):
     """Steady state of one muscle at a fixed wrist angle (θ̇ = 0).
 
     Fibre (and intrafusal) lengths in force balance at zero velocity, a = e_m,
@@ -209,7 +210,11 @@ def steady_state(theta, e_a, u_h, mp, variant: str = "full"):
         theta: wrist angle [rad]; e_a: FES excitation of this muscle; u_h: descending
             drive; mp: one muscle's parameters; variant: "full" (compliant tendon and
             spindle), "simplified" (rigid tendon, no reflex) or "no_muscle" (as
-            "simplified", force reported 0).
+            "simplified", force reported 0); guess: optional warm start, the intrafusal
+            length ``l_if`` of a nearby steady state (e.g. the previous iterate of an outer
+            solve).  With a guess the solve takes ``_LIF_ITERS_WARM`` Newton steps instead of
+            ``_LIF_ITERS``; check ``residual`` (the solve is bracketed, so a poor guess costs
+            accuracy, never a wrong bracket).
 
     Returns:
         dict with ``l_m``, ``l_if``, ``a``, ``a_if``, ``e_n``, ``eps_if``, ``u_rf``,
@@ -237,7 +242,10 @@ def steady_state(theta, e_a, u_h, mp, variant: str = "full"):
         x0 = l_rigid - tendon_force_inverse(F_g, mp.se_sh, mp.eps0_se) * mp.l_ts / mp.l0
         _, eps_g = _spindle_from_lif((x0 - phi) / (1.0 - phi), a_if, mp)
         lif0 = (x0 - phi * (1.0 + eps_g)) / (1.0 - phi)
-        l_if = root_scalar(_q_fibre, args, lif_lo, lif_hi, lif0, _LIF_ITERS, "newton")
+        if guess is None:
+            l_if = root_scalar(_q_fibre, args, lif_lo, lif_hi, lif0, _LIF_ITERS, "newton")
+        else:
+            l_if = root_scalar(_q_fibre, args, lif_lo, lif_hi, guess, _LIF_ITERS_WARM, "newton")
         l_m, eps_if = _spindle_from_lif(l_if, a_if, mp)
         a, u_rf = _static_activation(eps_if, e_a, u_h, mp)
         eps_t = tendon_strain(l_m, theta, mp)
