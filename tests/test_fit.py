@@ -25,7 +25,7 @@ import pytest  # noqa: E402
 
 import wristjax as wj  # noqa: E402
 from wristjax.fit import IdentifiabilityWarning, fit, make_problem, parse_free, save_fit  # noqa: E402
-from wristjax.recording import load_recording, sinusoid_protocol, synthetic_recording  # noqa: E402
+from wristjax.recording import load_recording, sensor_noise, sinusoid_protocol, synthetic_recording  # noqa: E402
 
 DATA = Path(__file__).parent / "data"
 TRUTH = json.loads((DATA / "truth.json").read_text())
@@ -44,10 +44,22 @@ def off30(p):
 FREE = ["J", "b_p", "F0", "tremor_amplitude", "tremor_frequency", "bias"]
 
 
-def truth_values(drive):
+def mean_sensor_bias(fname, rec):
+    """Time average of the walking gyroscope bias of a shipped recording (reconstructed
+    from its seed): the true value of a constant ``bias`` fit.  The bias starts at
+    truth.json's 0.01 rad/s and walks 0.002 rad/s/√s."""
+    info = TRUTH["recordings"][fname]
+    nz = info["noise"]
+    noise = sensor_noise(jax.random.PRNGKey(info["seed"]), rec.n, rec.sampling_rate, noise_std=nz["noise_std"],
+                         bias=nz["bias"], bias_walk=nz["bias_walk"])
+    return float(np.mean(noise["bias"]))
+
+
+def truth_values(fname, rec):
+    drive = TRUTH["recordings"][fname]["drive"]
     return dict(J=float(TRUE_PARAMS.joint.J), b_p=float(TRUE_PARAMS.joint.b_p), F0=1 / 1.3,
                 tremor_amplitude=drive["tremor_amplitude"], tremor_frequency=drive["tremor_frequency"],
-                bias=drive["bias"])
+                bias=mean_sensor_bias(fname, rec))
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +74,7 @@ def simplified_fit():
     with warnings.catch_warnings(record=True) as w:
         warnings.simplefilter("always")
         res = fit(rec, p0, free=FREE, variant="simplified", method="lm", n_steps=40, problem=prob)
-    return dict(rec=rec, prob=prob, res=res, truth=truth_values(drive), warnings=w)
+    return dict(rec=rec, prob=prob, res=res, truth=truth_values("sinusoid_simplified.csv", rec), warnings=w)
 
 
 def test_recovery_within_uncertainty(simplified_fit, tmp_path):
@@ -73,7 +85,7 @@ def test_recovery_within_uncertainty(simplified_fit, tmp_path):
         est, se, tv = res.estimates[i], res.stderr[i], truth[n]
         assert np.isfinite(se) and se > 0, n
         assert abs(est - tv) <= 3 * se, f"{n}: {est} vs true {tv} (s.e. {se})"
-        if n != "bias":  # true bias 0.01 rad/s is within ~5 s.e. of zero: judged by s.e. only
+        if n != "bias":  # true mean bias 0.011 rad/s is within ~6 s.e. of zero: judged by s.e. only
             assert abs(est - tv) <= REL_TOL * abs(tv), f"{n}: {est} vs true {tv}"
         start_err = abs(res.start[i] - tv) / abs(tv)
         if n in ("J", "b_p", "F0", "tremor_amplitude"):
@@ -240,24 +252,25 @@ def test_parse_free_names_and_errors():
 # slow: full model, Adam on the simplified model, reverse-mode gradient
 # ------------------------------------------------------------------------------------
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "known limitation (README 'Fitting recordings'): on the full model, LM from 30 % off stalls in the "
-    "J-F0-tremor-amplitude valley (rate only: loss 1.42 vs ~1.0 at the truth, J +25 %; rate + angle: loss 4.75) "
-    "- the full-model loss is rough at the scale of the LM steps (spindle slack/taut and reflex clipping "
-    "switches); strict, so that a fix shows up as XPASS"))
 def test_full_model_recovery_rate_and_angle():
     """Full model (spindles, reflex, compliant tendon) on the 2 s NPZ recording with
-    rate (deg/s in the file) and angle: recovery from 30 % off within 3 s.e. and 10 %."""
+    rate (deg/s in the file) and angle: recovery from 30 % off within 3 s.e. and 10 %.
+
+    This failed (strict xfail) until the LM step was bounded (``max_step``): the first
+    Gauss-Newton step from 30 % off sent b_p from 0.021 to 4e-4 and a later one to
+    4e-14, where its log-coordinate column vanishes, and LM settled at loss 9.32 with
+    b_p = 0 and the tremor amplitude compensating (README 'Fitting recordings')."""
     rec = load_recording(DATA / "sinusoid_full.npz")
     drive = TRUTH["recordings"]["sinusoid_full.npz"]["drive"]
     res = fit(rec, off30(TRUE_PARAMS), free=FREE, drive0=dict(tremor_amplitude=0.7 * drive["tremor_amplitude"]),
               variant="full", method="lm", n_steps=40, sigma_angle=0.002)
-    truth = truth_values(drive)
+    truth = truth_values("sinusoid_full.npz", rec)
     assert res.status == "converged", res.message
     for i, n in enumerate(res.names):
         assert abs(res.estimates[i] - truth[n]) <= 3 * res.stderr[i], (n, res.estimates[i], res.stderr[i])
         if n != "bias":
             assert abs(res.estimates[i] - truth[n]) <= 0.10 * abs(truth[n]), (n, res.estimates[i])
+    assert 0.7 < res.sigma2 < 1.5
 
 
 @pytest.mark.slow

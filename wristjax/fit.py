@@ -442,6 +442,11 @@ class FitResult:
         unidentifiable: descriptions of poorly identified combinations ([] if none).
         loss: best loss (mean squared weighted residual); ``sigma2``: Σr²/(N − P).
         loss_history: (n_steps, n_restarts) loss at each step (NaN after a restart stopped).
+        param_history: (n_steps, n_restarts, P) the point (natural units) whose loss is
+            ``loss_history`` (for LM: the trial point of that step, accepted or not).
+        gn_step_se: (n_steps, n_restarts) lm: length of the undamped Gauss-Newton step
+            still to go from the current accepted point, in standard errors (the
+            stopping rule ``se_tol``); NaN for adam / lbfgs.
         restart_losses: best loss of each restart; ``best_restart``: its index.
         residuals: per recording, the weighted angular-rate residuals at the best point
             (and ``residuals_angle`` where an angle was recorded, else None).
@@ -466,6 +471,8 @@ class FitResult:
     loss: float
     sigma2: float
     loss_history: np.ndarray
+    param_history: np.ndarray
+    gn_step_se: np.ndarray
     restart_losses: np.ndarray
     best_restart: int
     residuals: list
@@ -554,7 +561,8 @@ def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds
         start: dict | None = None, variant: str = "full", dt: float = 2e-4, method: str = "adam",
         n_steps: int | None = None, learning_rate: float = 0.02, n_restarts: int = 1, restart_spread: float = 0.3,
         key=None, sigma_rate: float = 0.02, sigma_angle: float = 0.005, grad_mode: str = "auto",
-        ftol: float = 1e-10, rcond: float = 1e-3, divergence_factor: float = 1e6, max_frequency: float = 200.0,
+        ftol: float = 1e-10, se_tol: float = 0.01, max_step: float = 0.5, rcond: float = 1e-3,
+        divergence_factor: float = 1e6, max_frequency: float = 200.0,
         progress: Callable | bool | None = None, problem: FitProblem | None = None) -> FitResult:
     """Fit free model and drive parameters to one or several recordings.
 
@@ -584,7 +592,15 @@ def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds
         grad_mode: "forward" (Jacobian by P batched JVPs), "reverse" or "auto"
             (forward for P <= 16; L-BFGS's line search always uses reverse mode).
         ftol: stop when the relative loss decrease of a step falls below this
-            (lm: for an accepted step; adam: over the last 20 steps).
+            (lm: for an accepted step, and only once the remaining Gauss-Newton step is
+            under 1 standard error; adam: over the last 20 steps).
+        se_tol: lm: stop at an accepted point where the undamped Gauss-Newton step still
+            to go is shorter than this many standard errors (its Mahalanobis length
+            under the Gauss-Newton covariance; invariant to the parameterisation).
+        max_step: lm only: bound on one step's largest change of a log / logit coordinate
+            (a factor e^max_step in a positive parameter) or of a phase [rad]; a longer
+            Gauss-Newton step is shortened along its direction.  Bias and drift are not
+            bounded (the residuals are linear in them).
         rcond: relative singular value below which a combination counts as not identifiable.
         divergence_factor: a loss this many times the best so far counts as divergence.
         max_frequency: bound on FES pulse frequencies [Hz] (see :func:`wristjax.simulate`).
@@ -671,6 +687,9 @@ def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds
             out = step_b(zs, state, jnp.zeros((n_restarts,), bool))
             return out[4], out[5]
     else:
+        cap_w = jnp.asarray([1.0 if (fp.transform != "identity" or fp.field == "tremor_phase") else 0.0
+                             for fp in spec], dtype)
+
         def step(carry, active):
             z_cur, r_cur, J_cur, f_cur, lam, z_try = carry
             r, J = prob.res_jac(z_try)
@@ -683,10 +702,20 @@ def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds
             g = J_cur.T @ r_cur
             D = jnp.diag(A) + 1e-12 * jnp.max(jnp.diag(A)) + 1e-300
             delta = -jnp.linalg.solve(A + lam * jnp.diag(D), g)
+            # Gauss-Newton decrement at the current point: the undamped step still to go,
+            # in standard errors (Mahalanobis norm under cov = s2 (J^T J)^-1)
+            d_gn = -jnp.linalg.solve(A + 1e-10 * jnp.diag(D), g)
+            s2 = jnp.sum(r_cur**2) / max(n_eff - P, 1)
+            dec = jnp.sqrt(jnp.maximum(-(g @ d_gn), 0.0) / jnp.maximum(s2, 1e-300))
+            # step bound in the unconstrained coordinates (log / logit units, phase in rad):
+            # a Gauss-Newton step far from the optimum can otherwise send a weakly
+            # sensitive log-parameter towards 0 (z -> -inf), where its column vanishes
+            big = jnp.max(jnp.abs(delta) * cap_w)
+            delta = delta * jnp.minimum(1.0, max_step / jnp.maximum(big, 1e-300))
             z_next = jnp.where(active, z_cur + delta, z_cur)
-            return (z_cur, r_cur, J_cur, f_new, lam, z_next), f, acc, ok, r, J
+            return (z_cur, r_cur, J_cur, f_new, lam, z_next), f, acc, ok, r, J, dec
 
-        step_b = prob.cached_step(("lm", grad_mode), lambda: jax.jit(jax.vmap(step)))
+        step_b = prob.cached_step(("lm", grad_mode, float(max_step)), lambda: jax.jit(jax.vmap(step)))
         state = (Z, jnp.zeros((n_restarts, K), dtype), jnp.zeros((n_restarts, K, P), dtype),
                  jnp.full((n_restarts,), jnp.inf, dtype), jnp.full((n_restarts,), 1e-3, dtype), Z)
 
@@ -698,7 +727,7 @@ def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds
     active = np.ones(n_restarts, bool)
     best_loss = np.full(n_restarts, np.inf)
     best_z = np.asarray(Z).copy()
-    hist = []
+    hist, zhist, dec_hist = [], [], []
     stop_msgs = [""] * n_restarts
     status = "max_steps"
     steps_done = 0
@@ -707,8 +736,9 @@ def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds
     for k in range(n_steps):
         if method == "lm":
             z_before = np.asarray(state[5])
-            state, f, acc, ok, _, _ = step_b(state, jnp.asarray(active))
-            f, acc, ok = np.asarray(f), np.asarray(acc), np.asarray(ok)
+            state, f, acc, ok, _, _, dec = step_b(state, jnp.asarray(active))
+            f, acc, ok, dec = np.asarray(f), np.asarray(acc), np.asarray(ok), np.asarray(dec)
+            dec_hist.append(np.where(active, dec, np.nan))
             loss_k = np.where(ok, f, np.nan)
             zs_eval = z_before
         else:
@@ -719,6 +749,7 @@ def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds
             zs_eval = z_before
         steps_done = k + 1
         hist.append(np.where(active, loss_k, np.nan))
+        zhist.append(np.where(active[:, None], zs_eval, np.nan))
         for i in range(n_restarts):
             if not active[i]:
                 continue
@@ -741,9 +772,14 @@ def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds
                                 f" x best {best_loss[i]:.3g}); kept the best parameters")
             if method == "lm":
                 lam_i = float(np.asarray(state[4])[i])
-                if acc[i] and lm_last_acc[i] < ftol:
+                if acc[i] and dec[i] < se_tol:
                     active[i] = False
-                    stop_msgs[i] = f"restart {i}: converged (relative loss decrease {lm_last_acc[i]:.2g} < ftol)"
+                    stop_msgs[i] = (f"restart {i}: converged (remaining Gauss-Newton step {dec[i]:.2g} standard "
+                                    f"errors < se_tol)")
+                elif acc[i] and lm_last_acc[i] < ftol and dec[i] < 1.0:
+                    active[i] = False
+                    stop_msgs[i] = (f"restart {i}: converged (relative loss decrease {lm_last_acc[i]:.2g} < ftol; "
+                                    f"remaining Gauss-Newton step {dec[i]:.2g} standard errors)")
                 elif lam_i > 1e12:
                     active[i] = False
                     stop_msgs[i] = f"restart {i}: stalled (no downhill step, lambda = {lam_i:.2g}); at a minimum"
@@ -760,6 +796,7 @@ def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds
         if not active.any():
             break
     hist = np.array(hist)
+    param_hist = prob.natural(np.array(zhist))[0]
     # Adam / L-BFGS evaluate before updating: evaluate the last iterate too
     if method != "lm":
         r_last, _ = evaluate(z)
@@ -815,6 +852,8 @@ def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds
                      start=np.asarray(x_start), estimates=np.asarray(x_b), stderr=unc["se"], cov=unc["cov"],
                      corr=unc["corr"], singular_values=unc["singular_values"], unidentifiable=unc["messages"],
                      loss=float(best_loss[b]), sigma2=unc["sigma2"], loss_history=hist,
+                     param_history=param_hist,
+                     gn_step_se=np.array(dec_hist) if dec_hist else np.full(hist.shape, np.nan),
                      restart_losses=best_loss.copy(), best_restart=b, residuals=res, residuals_angle=res_a,
                      model_rate=mr, model_angle=ma, status=status, message=message, n_steps=steps_done,
                      method=method, wall_time=time.time() - t_start, n_data=n_eff, recordings=prob.recordings)

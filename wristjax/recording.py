@@ -74,6 +74,7 @@ __all__ = [
     "Protocol",
     "load_recording",
     "save_recording",
+    "sensor_noise",
     "recording_inputs",
     "detrend",
     "bandpass",
@@ -708,6 +709,37 @@ def recording_inputs(n_muscles: int, stim: dict, t, *, tremor_amplitude=0.0, tre
 # --------------------------------------------------------------------------------------
 # Synthetic recordings
 # --------------------------------------------------------------------------------------
+def sensor_noise(key, n: int, sampling_rate: float, *, noise_std: float = 0.02, bias: float = 0.01,
+                 bias_walk: float = 0.002, angle_noise_std: float | None = None) -> dict:
+    """The gyroscope (and angle sensor) errors that :func:`synthetic_recording` adds.
+
+    Deterministic in ``key``: the same key gives exactly the errors of the recording
+    made with it, so the realised sensor bias of a synthetic recording can be
+    reconstructed (e.g. its time average, the value a constant ``bias`` fit estimates).
+
+    Args:
+        key: ``jax.random`` key.
+        n: number of samples.
+        sampling_rate: [Hz].
+        noise_std: white rate noise [rad/s]; bias: initial bias [rad/s];
+        bias_walk: bias random-walk intensity [rad/s/√s];
+        angle_noise_std: white angle noise [rad] (None: no angle).
+
+    Returns:
+        dict with ``white`` (n,) [rad/s], ``bias`` (n,) [rad/s] (the walking bias at
+        each sample) and ``angle`` (n,) [rad] or None.
+    """
+    import jax  # noqa: PLC0415
+
+    k1, k2, k3 = jax.random.split(key, 3)
+    ts = 1.0 / sampling_rate
+    white = noise_std * np.asarray(jax.random.normal(k1, (n,)))
+    steps = bias_walk * math.sqrt(ts) * np.asarray(jax.random.normal(k2, (n - 1,)))
+    walk = bias + np.concatenate([[0.0], np.cumsum(steps)])
+    angle = None if angle_noise_std is None else angle_noise_std * np.asarray(jax.random.normal(k3, (n,)))
+    return dict(white=white, bias=walk, angle=angle)
+
+
 def synthetic_recording(params, protocol: Protocol, key, *, noise_std: float = 0.02, bias: float = 0.01,
                         bias_walk: float = 0.002, angle_noise_std: float | None = None, variant: str = "full",
                         dt: float = 2e-4, subject: str = "synthetic", path=None, units: dict | None = None
@@ -739,8 +771,6 @@ def synthetic_recording(params, protocol: Protocol, key, *, noise_std: float = 0
         :class:`Recording` (SI).  The noise-free rate is not stored: re-simulate
         with the true parameters for it.
     """
-    import jax  # noqa: PLC0415
-
     from .simulate import simulate  # noqa: PLC0415
 
     if noise_std < 0 or bias_walk < 0 or (angle_noise_std is not None and angle_noise_std < 0):
@@ -758,14 +788,10 @@ def synthetic_recording(params, protocol: Protocol, key, *, noise_std: float = 0
     theta = np.asarray(tr.theta)[: t.shape[0]]
     if not np.all(np.isfinite(omega)):
         raise ValueError("synthetic_recording: the simulation produced NaN (check the parameters / protocol)")
-    k1, k2, k3 = jax.random.split(key, 3)
-    n = t.shape[0]
-    white = noise_std * np.asarray(jax.random.normal(k1, (n,)))
-    steps = bias_walk * math.sqrt(ts) * np.asarray(jax.random.normal(k2, (n - 1,)))
-    walk = bias + np.concatenate([[0.0], np.cumsum(steps)])
-    angle = None
-    if angle_noise_std is not None:
-        angle = theta + angle_noise_std * np.asarray(jax.random.normal(k3, (n,)))
+    noise = sensor_noise(key, t.shape[0], protocol.sampling_rate, noise_std=noise_std, bias=bias,
+                         bias_walk=bias_walk, angle_noise_std=angle_noise_std)
+    white, walk = noise["white"], noise["bias"]
+    angle = None if angle_noise_std is None else theta + noise["angle"]
     meta = {"format": FORMAT, "sampling_rate_hz": f"{protocol.sampling_rate:g}", "subject": subject,
             "session": protocol.name, "sensor_axis": "flexion",
             "generator": f"wristjax.synthetic_recording(variant={variant}, noise_std={noise_std}, bias={bias}, "
