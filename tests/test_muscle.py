@@ -51,6 +51,39 @@ def test_ce_velocity_matches_brentq(fcr):
         assert v[i] == pytest.approx(ref, rel=1e-9, abs=1e-9), (i, l_m[i], a[i], F_t[i])
 
 
+def test_closed_form_velocity_all_branches_and_derivative(fcr):
+    """The closed-form velocity on every branch of eq. (6) (incl. a = 0 and v < -vmax) vs brentq, and
+    its autodiff derivative vs central differences."""
+    q = _np(fcr)
+    n = 300
+    r = np.random.default_rng(11)  # own stream: leaves the module's draws for the other tests unchanged
+    l_m = r.uniform(0.5, 1.5, n)
+    a = np.where(r.uniform(size=n) < 0.2, 0.0, r.uniform(0.0, 1.0, n) ** 3)
+    F_t = r.uniform(0.0, 2.0, n) * np.where(r.uniform(size=n) < 0.2, 0.0, 1.0)
+    f = jax.jit(jax.vmap(Mu.ce_velocity, in_axes=(0, 0, 0, None)))
+    v = np.asarray(f(l_m, a, F_t, fcr))
+    vmax = np.asarray(C.v_max(a, q["v_vm"], q["v_rat"]))
+    branches = set()
+    for i in range(n):
+        A = a[i] * float(C.force_length(l_m[i], a[i], q["l_sh"], q["l_oo"], q["l_shft"]))
+        R = F_t[i] - float(C.passive_force(l_m[i], q["pe_sh"], q["pe_xm"]))
+
+        def h(x, A=A, i=i, R=R):
+            return A * float(C.force_velocity(x, vmax[i], q["v_sh"], q["v_shl"], q["v_ml"])) + q["d_ce"] * x - R
+
+        ref = brentq(h, -1e6, 1e6, xtol=1e-13, rtol=1e-14, maxiter=500)
+        assert v[i] == pytest.approx(ref, rel=1e-9, abs=1e-9), (i, l_m[i], a[i], F_t[i])
+        branches.add("below -vmax" if ref < -vmax[i] else ("concentric" if ref <= 0 else "eccentric"))
+    assert branches == {"below -vmax", "concentric", "eccentric"}
+    # derivative in F_t (and hence in every parameter through A and R) vs central differences
+    g = jax.jit(jax.vmap(jax.grad(Mu.ce_velocity, argnums=2), in_axes=(0, 0, 0, None)))
+    h = 1e-7
+    ok = (a > 0.05) & (np.abs(v) > 1e-3)  # away from the kinks at v = 0 and v = -vmax
+    fd = (np.asarray(f(l_m, a, F_t + h, fcr)) - np.asarray(f(l_m, a, F_t - h, fcr))) / (2 * h)
+    np.testing.assert_allclose(np.asarray(g(l_m, a, F_t, fcr))[ok], fd[ok], rtol=1e-5)
+    assert ok.sum() > 100
+
+
 def test_ce_velocity_balances_forces(fcr):
     l_m, a, F_t = 0.9, 0.4, 0.3
     v = float(Mu.ce_velocity(l_m, a, F_t, fcr))

@@ -84,16 +84,14 @@ def _solve_velocity(A, R, d, vmax, v_sh, v_shl, v_ml):
     differentiable by ordinary autodiff.
     """
     d = jnp.maximum(d, 1e-12)
-    s = v_sh
-    # concentric branch
-    rB1, rB2 = _quadratic_roots(d, -(A * s + d * s * vmax + R), -s * vmax * (A - R))
-    vB = jnp.clip(jnp.minimum(rB1, rB2), -vmax, 0.0)
-    # eccentric branch
+    conc = R <= A
     c = v_sh * v_shl * vmax
-    rC1, rC2 = _quadratic_roots(d, A * v_ml + d * c - R, c * (A - R))
-    vC = jnp.maximum(jnp.maximum(rC1, rC2), 0.0)
-    vA = R / d
-    return jnp.where(R < -d * vmax, vA, jnp.where(R <= A, vB, vC))
+    # coefficients of the branch the root lies on (one quadratic solved, not two)
+    b2 = jnp.where(conc, -(A * v_sh + d * v_sh * vmax + R), A * v_ml + d * c - R)
+    c2 = jnp.where(conc, -v_sh * vmax, c) * (A - R)
+    r1, r2 = _quadratic_roots(d, b2, c2)
+    v = jnp.where(conc, jnp.clip(jnp.minimum(r1, r2), -vmax, 0.0), jnp.maximum(jnp.maximum(r1, r2), 0.0))
+    return jnp.where(R < -d * vmax, R / d, v)
 
 
 def tendon_strain(l_m, theta, mp):
