@@ -136,13 +136,16 @@ def fit_vs_scipy(variant: str, duration: float) -> dict:
 
 def recovery_table(cases=("sinusoid_simplified.csv", "sinusoid_full.npz", "fig3_full.csv")) -> dict:
     """Recovery from 30 % off on the shipped synthetic recordings (tests/data): true,
-    start, fitted ± s.e. for each free parameter, as Markdown lines."""
+    start, fitted ± s.e. for each free parameter, as Markdown lines.  The true ``bias``
+    is the time average of the recording's walking gyro bias (reconstructed from its seed)."""
     import json
     from pathlib import Path
 
+    import jax
+
     import wristjax as wj
     from wristjax.fit import fit
-    from wristjax.recording import load_recording
+    from wristjax.recording import load_recording, sensor_noise
 
     data = Path(__file__).resolve().parents[1] / "tests" / "data"
     truth_all = json.loads((data / "truth.json").read_text())
@@ -152,19 +155,24 @@ def recovery_table(cases=("sinusoid_simplified.csv", "sinusoid_full.npz", "fig3_
         info = truth_all["recordings"][fname]
         rec = load_recording(data / fname)
         drive = info["drive"]
+        # the gyro bias walks from drive["bias"]; a constant-bias fit estimates its time average
+        nz = info["noise"]
+        bias_true = float(np.mean(sensor_noise(jax.random.PRNGKey(info["seed"]), rec.n, rec.sampling_rate,
+                                               noise_std=nz["noise_std"], bias=nz["bias"],
+                                               bias_walk=nz["bias_walk"])["bias"]))
         p0 = _start(tp)
         if info["protocol"]["kind"] == "fig3":
             # FES-driven tremor: no external moment; recruitment threshold (rheobase i_rh,
             # as a scale of params0's, which starts 30 % low) instead of the drive
             free = ["J", "b_p", "F0", "i_rh", "bias"]
             p0 = p0.replace(i_rh=np.asarray(tp.muscles.i_rh) * 0.7)
-            truth = dict(J=float(tp.joint.J), b_p=float(tp.joint.b_p), F0=1 / 1.3, i_rh=1 / 0.7, bias=drive["bias"])
+            truth = dict(J=float(tp.joint.J), b_p=float(tp.joint.b_p), F0=1 / 1.3, i_rh=1 / 0.7, bias=bias_true)
             drive0 = None
         else:
             free = ["J", "b_p", "F0", "tremor_amplitude", "tremor_frequency", "bias"]
             truth = dict(J=float(tp.joint.J), b_p=float(tp.joint.b_p), F0=1 / 1.3,
                          tremor_amplitude=drive["tremor_amplitude"], tremor_frequency=drive["tremor_frequency"],
-                         bias=drive["bias"])
+                         bias=bias_true)
             drive0 = dict(tremor_amplitude=0.7 * drive["tremor_amplitude"])
         kw = dict(sigma_angle=0.002) if rec.angle is not None else {}
         t0 = time.perf_counter()
