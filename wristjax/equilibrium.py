@@ -43,7 +43,15 @@ from .joint import gravity_moment, passive_moment
 from .model import channel_to_muscles, check_variant, muscle_steady_states
 from .params import Params
 from .solvers import root_scalar
-from .statics import AT_EXTENSION_LIMIT, AT_FLEXION_LIMIT, CONVERGED, FAILED, NET_MOMENT, STATUS_NAMES
+from .statics import (
+    AT_EXTENSION_LIMIT,
+    AT_FLEXION_LIMIT,
+    CONVERGED,
+    FAILED,
+    NET_MOMENT,
+    STATUS_NAMES,
+    release_bracket,
+)
 
 __all__ = [
     "Equilibrium",
@@ -269,14 +277,7 @@ def _finish_point(params, e_a, u_h, M_e, grid, mg, variant, n_scan, n_polish, to
     jp = params.joint
     f = NET_MOMENT[variant]
     args = (params, e_a, u_h, M_e)
-    m0 = mg[n_scan]
-    flex = m0 >= 0.0
-    side = jnp.where(flex, mg[n_scan:], mg[n_scan::-1])
-    gside = jnp.where(flex, grid[n_scan:], grid[n_scan::-1])
-    s = jnp.where(flex, 1.0, -1.0)
-    crossed = s * side[1:] < 0.0
-    any_cross = jnp.any(crossed)
-    j = jnp.argmax(crossed)
+    flex, any_cross, j, side, gside = release_bracket(mg, grid, n_scan)
     a_, b_ = gside[j], gside[j + 1]
     fa, fb = side[j], side[j + 1]
     # increasing-θ orientation: f(lo) >= 0 >= f(hi) for a stable root

@@ -21,7 +21,7 @@ from .model import net_moment_static
 from .solvers import root_scalar_with_info
 
 __all__ = ["CONVERGED", "AT_FLEXION_LIMIT", "AT_EXTENSION_LIMIT", "FAILED", "STATUS_NAMES",
-           "release_equilibrium"]
+           "release_equilibrium", "release_bracket"]
 
 CONVERGED, AT_FLEXION_LIMIT, AT_EXTENSION_LIMIT, FAILED = 0, 1, 2, 3
 STATUS_NAMES = {CONVERGED: "converged", AT_FLEXION_LIMIT: "no equilibrium in range (rests at flexion limit)",
@@ -44,6 +44,26 @@ def _net_none(theta, args):
 
 
 NET_MOMENT = {"full": _net_full, "simplified": _net_simplified, "no_muscle": _net_none}
+
+
+def release_bracket(mg, grid, n_scan: int):
+    """Where the wrist released from θ = 0 stops, read off a scan of the net static moment.
+
+    Args:
+        mg: (2 n_scan + 1,) net moment [N·m] on ``grid``; grid: angles [rad], θ = 0 at index n_scan.
+        n_scan: static number of cells on each side of 0.
+
+    Returns:
+        (flex, any_cross, j, side, gside): ``flex`` (the moment at 0 pushes into flexion),
+        ``side``/``gside`` the moment and angles of the half it pushes into, ordered from 0
+        outwards, ``any_cross`` (a sign change, i.e. a stable root, lies on that half) and ``j``
+        the first cell [gside[j], gside[j+1]] holding it.
+    """
+    flex = mg[n_scan] >= 0.0
+    side = jnp.where(flex, mg[n_scan:], mg[n_scan::-1])
+    gside = jnp.where(flex, grid[n_scan:], grid[n_scan::-1])
+    crossed = jnp.where(flex, 1.0, -1.0) * side[1:] < 0.0
+    return flex, jnp.any(crossed), jnp.argmax(crossed), side, gside
 
 
 def release_equilibrium(params, e_a, u_h, M_e=0.0, variant="full", n_scan: int = 24, n_iter: int = 16,
@@ -70,15 +90,7 @@ def release_equilibrium(params, e_a, u_h, M_e=0.0, variant="full", n_scan: int =
     u = jnp.linspace(0.0, 1.0, n_scan + 1, dtype=dtype)
     grid = jnp.concatenate([jp.theta_min * u[::-1], jp.theta_max * u[1:]])
     mg = jax.vmap(lambda th: f(th, args))(grid)
-    m0 = mg[n_scan]
-    flex = m0 >= 0.0
-    # the half towards which the net moment pushes, ordered from 0 outwards
-    side = jnp.where(flex, mg[n_scan:], mg[n_scan::-1])
-    gside = jnp.where(flex, grid[n_scan:], grid[n_scan::-1])
-    s = jnp.where(flex, 1.0, -1.0)
-    crossed = s * side[1:] < 0.0
-    any_cross = jnp.any(crossed)
-    j = jnp.argmax(crossed)
+    flex, any_cross, j, side, gside = release_bracket(mg, grid, n_scan)
     lo, hi = gside[j], gside[j + 1]
     theta, res = root_scalar_with_info(f, args, lo, hi, 0.5 * (lo + hi), n_iter, "chandrupatla",
                                        f_ends=(side[j], side[j + 1]))
