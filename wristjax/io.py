@@ -9,11 +9,12 @@ import contextlib
 import csv
 import json
 import os
+import tomllib
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["atomic_path", "write_npz", "write_csv", "write_json", "save_figure", "trajectory_arrays"]
+__all__ = ["atomic_path", "write_npz", "write_csv", "write_json", "save_figure", "trajectory_arrays", "read_toml"]
 
 
 @contextlib.contextmanager
@@ -84,3 +85,14 @@ def trajectory_arrays(traj, names=None) -> dict:
         else:
             out[field] = v
     return out
+
+
+def read_toml(path, what: str) -> dict:
+    """Parse a TOML file; ValueError naming ``what`` (e.g. "sweep file") when it is missing or malformed."""
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"{what} {p} does not exist")
+    try:
+        return tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise ValueError(f"{what} {p} is not valid TOML: {e}") from None

@@ -38,7 +38,6 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-import tomllib
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
@@ -47,6 +46,8 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from .io import read_toml
 
 __all__ = ["SweepSpec", "load_sweep", "parse_sweep", "run_sweep", "plot_maps"]
 
@@ -201,12 +202,7 @@ def parse_sweep(data: dict, base_dir=".", source: str = "sweep") -> SweepSpec:
 def load_sweep(path) -> SweepSpec:
     """Read and validate ``sweeps/<name>.toml`` (ValueError naming the file and the field)."""
     p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"sweep file {p} does not exist")
-    try:
-        data = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"{p}: not valid TOML: {e}") from None
+    data = read_toml(p, "sweep file")
     spec = parse_sweep(data, base_dir=p.parent, source=str(p))
     if "name" not in data.get("sweep", {}):
         spec = SweepSpec(**{**spec.__dict__, "name": p.stem})

@@ -20,9 +20,9 @@ from __future__ import annotations
 
 import argparse
 import time
-import tomllib
 from pathlib import Path
 
+from ..io import read_toml
 from ._common import add_params_options, load_params_from_args, progress
 
 DEFAULT_CONFIG = {
@@ -56,12 +56,7 @@ def load_config(path=None, quick: bool = False) -> dict:
     cfg = {k: dict(v) for k, v in DEFAULT_CONFIG.items()}
     if path is not None:
         path = Path(path)
-        if not path.exists():
-            raise ValueError(f"--config: file {path} does not exist")
-        try:
-            user = tomllib.loads(path.read_text())
-        except tomllib.TOMLDecodeError as e:
-            raise ValueError(f"--config: {path} is not valid TOML: {e}") from None
+        user = read_toml(path, "--config: file")
         user.pop("study", None)  # free-form description
         for sec, vals in user.items():
             if sec not in cfg:
