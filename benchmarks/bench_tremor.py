@@ -3,7 +3,7 @@
 Workload: the full wrist model (compliant tendons, spindles) at a constant co-activation
 under a sinusoidal tremor moment M_e = 0.2 sin(2π f t), each simulation with its own
 tremor frequency and co-activation, integrated with wristjax's fixed-step RK4
-(dt = 0.2 ms) as one jitted ``vmap`` over the batch, at batch sizes 1, 64 and 1,024.
+(dt = 0.2 ms) as one jitted ``vmap`` over the batch, at batch sizes 1, 64, 1,024 and 16,384 (2 s each; quick: 1 and 64, 0.2 s).
 Compile time is reported apart from run time.
 
 Baseline (same process): ``benchmarks/reference_numpy.py`` (an independent NumPy/SciPy
@@ -83,9 +83,9 @@ def run(quick: bool = False) -> dict:
     params = wj.default_params()
     p_off = params.replace(k_rfs=0.0, k_rfd=0.0)
     M = params.n_muscles
-    duration = 0.2 if quick else 0.5
+    duration = 0.2 if quick else 2.0
     n_steps = int(round(duration / DT))
-    batches = (1, 64) if quick else (1, 64, 1024)
+    batches = (1, 64) if quick else (1, 64, 1024, 16384)
     out = {"timings": {}, "ratios": {}, "checks": {}, "scaling": {}, "notes": []}
     fn = _make_fn(params, duration)
     xs_seconds = []
@@ -106,8 +106,8 @@ def run(quick: bool = False) -> dict:
             jax_theta_last = np.asarray(r["out"][1])
             jax_inputs_last = (a, b, f)
     out["scaling"]["tremor_full_model_batch"] = dict(x=list(batches), seconds=xs_seconds, xlabel="batch size")
-    # the default model (delayed reflex on) at the largest batch: same cost per step
-    B = batches[-1]
+    # the default model (delayed reflex on) at batch 1,024 (the target's size; the largest batch in quick mode)
+    B = 1024 if 1024 in batches else batches[-1]
     a, b, f = _batch_inputs(B)
     r = time_jax(fn, params, jnp.asarray(a), jnp.asarray(b), jnp.asarray(f), repeats=1, warmup=0)
     out["timings"][f"jax_full_default_batch{B}"] = dict(
