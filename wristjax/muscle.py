@@ -25,7 +25,9 @@ length are explicit (Îµ_if = F_s^{-1}(a_if f_l(l_if) + F_pe(l_if)), l_m = (1 - Ï
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
+from jax import lax
 
 from .curves import (
     force_length,
@@ -244,6 +246,20 @@ def steady_state(theta, e_a, u_h, mp, variant: str = "full", guess=None):
             l_if = root_scalar(_q_fibre, args, lif_lo, lif_hi, lif0, _LIF_ITERS, "newton")
         else:
             l_if = root_scalar(_q_fibre, args, lif_lo, lif_hi, guess, _LIF_ITERS_WARM, "newton")
+        l_m, eps_if = _spindle_from_lif(l_if, a_if, mp)
+        # A slack muscle (the fibre pulls nothing: a f_l + F_pe = 0) balances for every
+        # l_m >= l_rigid; the residual is flat there, so the implicit-function rule of the
+        # solve gives dl_if = 0 although the chosen length (tendon just taut, l_m = l_rigid)
+        # moves with theta and the geometry.  Re-anchor l_if on l_m(l_if) = l_rigid by one
+        # Newton step: same value, and the implicit derivative of that condition.
+        a_s, _ = _static_activation(eps_if, e_a, u_h, mp)
+        slack = a_s * force_length(l_m, a_s, mp.l_sh, mp.l_oo, mp.l_shft) + passive_force(
+            l_m, mp.pe_sh, mp.pe_xm) <= 0.0
+        l_if_c = lax.stop_gradient(l_if)
+        dlm = lax.stop_gradient(jax.jvp(lambda x: _spindle_from_lif(x, a_if, mp)[0], (l_if_c,),
+                                        (jnp.ones_like(l_if_c),))[1])
+        l_if_taut = l_if_c - (_spindle_from_lif(l_if_c, a_if, mp)[0] - l_rigid) / dlm
+        l_if = jnp.where(slack, l_if_taut, l_if)
         l_m, eps_if = _spindle_from_lif(l_if, a_if, mp)
         a, u_rf = _static_activation(eps_if, e_a, u_h, mp)
         eps_t = tendon_strain(l_m, theta, mp)
