@@ -197,6 +197,11 @@ def test_sobol_indices_ishigami_and_linear():
     np.testing.assert_allclose(res.S1[0], c ** 2 / np.sum(c ** 2), atol=0.02)
     np.testing.assert_allclose(res.ST[0], c ** 2 / np.sum(c ** 2), atol=0.02)
     np.testing.assert_allclose(res.S1[0], res.S1[1], atol=1e-12)
+    # an output with a large mean against its spread (like k_c): the centred estimator is shift-invariant
+    res0 = ws.sobol_indices(np.asarray(Y)[:, None], n, k, n_boot=10)
+    res_shift = ws.sobol_indices(np.asarray(Y)[:, None] + 1e3, n, k, n_boot=10)
+    np.testing.assert_allclose(res_shift.S1, res0.S1, atol=1e-9)
+    np.testing.assert_allclose(res_shift.ST, res0.ST, atol=1e-9)
     with pytest.raises(ValueError, match="rows"):
         ws.sobol_indices(Y[:-1], n, k)
 

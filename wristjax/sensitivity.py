@@ -679,8 +679,14 @@ def sobol_estimates(fA, fB, fAB):
 
     Returns:
         (S1 (k,), ST (k,)): S1_i = mean(f_B (f_AB^(i) - f_A)) / V (Saltelli 2010),
-        ST_i = mean((f_A - f_AB^(i))²) / (2 V) (Jansen 1999), V = var([f_A; f_B]).
+        ST_i = mean((f_A - f_AB^(i))²) / (2 V) (Jansen 1999), V = var([f_A; f_B]), with every
+        output centred on the mean of [f_A; f_B] first.
     """
+    # centre the outputs first (as SALib does): it leaves both estimators' expectations unchanged
+    # (E[f_AB - f_A] = 0) but removes the mean's contribution to the variance of the S1 estimator,
+    # which dominated it for outputs like k_c whose mean is large against their spread
+    mu = jnp.mean(jnp.concatenate([fA, fB]))
+    fA, fB, fAB = fA - mu, fB - mu, fAB - mu
     V = jnp.var(jnp.concatenate([fA, fB]))
     Vs = jnp.where(V > 0, V, 1.0)
     S1 = jnp.mean(fB[None] * (fAB - fA[None]), axis=1) / Vs
@@ -1243,7 +1249,7 @@ def run_study(params: Params, out_dir, *, quick: bool = False, parts=("local", "
     if "global" in parts:
         t0 = time.time()
         names = ("F0", "l_ts", "eps0_se", "se_sh") if quick else STATIC_GLOBAL_NAMES
-        sob = global_sensitivity(params, names=names, n_base=8 if quick else 256, n_boot=50 if quick else 500)
+        sob = global_sensitivity(params, names=names, n_base=8 if quick else 1024, n_boot=50 if quick else 500)
         for q, o in enumerate(sob.outputs):
             save_figure(plot_sobol(sob, q), out / f"sobol_{q}.png")
         js["sobol"] = {o: sob.ranking(o) for o in sob.outputs}
