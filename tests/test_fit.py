@@ -202,6 +202,24 @@ def test_nan_stops_cleanly_and_keeps_best(passive_recs):
         fit(rec, p0, free=["J"], variant="no_muscle", method="lm", n_steps=3, problem=prob)
 
 
+def test_lm_step_bound_and_stopping_rule(passive_recs):
+    """Levenberg-Marquardt: no step changes a log coordinate by more than ``max_step``
+    (trial points in ``param_history``), and it stops on the Gauss-Newton decrement
+    (``gn_step_se`` < ``se_tol`` at the accepted point), near the truth."""
+    rec = passive_recs[0]
+    p0 = TRUE_PARAMS.replace(J=float(TRUE_PARAMS.joint.J) * 1.6, b_p=float(TRUE_PARAMS.joint.b_p) * 0.5)
+    res = fit(rec, p0, free=["J", "b_p", "bias"], drive0=dict(tremor_amplitude=0.08, tremor_frequency=4.0),
+              variant="no_muscle", method="lm", n_steps=60, max_step=0.1)
+    assert res.status == "converged" and "Gauss-Newton step" in res.message, res.message
+    traj = np.log(res.param_history[:, 0, :2])
+    assert np.max(np.abs(np.diff(traj, axis=0))) <= 0.1 * (1 + 1e-9)
+    assert res.n_steps >= 5  # log(1.6) = 0.47 and log(2) = 0.69 need several bounded steps
+    assert res.gn_step_se[res.n_steps - 1, 0] < 0.01
+    truth = dict(J=float(TRUE_PARAMS.joint.J), b_p=float(TRUE_PARAMS.joint.b_p))
+    for i, n in enumerate(res.names[:2]):
+        assert abs(res.estimates[i] - truth[n]) <= 3 * res.stderr[i], (n, res.estimates[i], res.stderr[i])
+
+
 def test_identifiability_warning_names_the_combination(passive_recs):
     """Passive joint at steady state: scaling J, b_p, k_p and the tremor amplitude together
     leaves the motion unchanged (up to the tiny range-limit exponentials), and F0 has no
