@@ -63,3 +63,27 @@ def test_simulation_gradients_match_central_differences(setup):
         fd = (np.asarray(out(jnp.asarray(x0 + e))) - np.asarray(out(jnp.asarray(x0 - e)))) / (2 * h)
         scale = np.max(np.abs(fd))
         np.testing.assert_allclose(jac[:, i], fd, rtol=0, atol=1e-6 * scale, err_msg=name)
+
+
+@pytest.mark.slow  # one reverse-mode compilation of a 2.5 s full-model run (~40 s quiet)
+def test_default_model_long_run_gradients_match_fd():
+    """Default parameters (spindles switching slack/taut, reflex clipping): the gradient of the
+    steady tremor RMS over a 2.5 s run matches central differences.  (Before the exact reflex step
+    average and the slack-muscle derivative fix, AD and FD parted after ≈ 0.3 s.)"""
+    p = wj.default_params()
+    inp = wj.make_inputs(3, e_af=0.2, e_ae=0.1353, M_e=wj.sinusoid(0.2, 5.0))
+
+    def rms(x):
+        q = p.replace(l_ts=p.muscles.l_ts * x[0], F0=p.muscles.F0 * x[1], J=x[2])
+        th = wj.simulate(q, inp, duration=2.5, save_every=10, n_buffer=N_BUFFER3).theta[500:]
+        return jnp.sqrt(jnp.mean((th - th.mean()) ** 2))
+
+    x0 = np.array([1.0, 1.0, float(p.joint.J)])
+    g = np.asarray(jax.jit(jax.grad(rms))(jnp.asarray(x0)))
+    f = jax.jit(rms)
+    for i, h in enumerate((1e-6, 1e-5, 1e-8)):
+        e = np.zeros(3)
+        e[i] = h
+        fd = (float(f(jnp.asarray(x0 + e))) - float(f(jnp.asarray(x0 - e)))) / (2 * h)
+        assert g[i] == pytest.approx(fd, rel=1e-6), (i, g[i], fd)  # measured: 5e-10 .. 6e-9 relative
+        assert abs(fd) > 1e-3
