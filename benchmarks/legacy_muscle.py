@@ -29,6 +29,7 @@ from wristjax.curves import (
 )
 from wristjax.geometry import moment_arm
 from wristjax.muscle import rigid_fibre_length, spindle_static_strain, tendon_strain
+from wristjax.muscle import steady_state as _current_steady_state
 from wristjax.solvers import root_scalar
 
 _V_ITERS = 8
@@ -86,57 +87,33 @@ def _q_fibre(l_m, args):
 
 
 def steady_state(theta, e_a, u_h, mp, variant: str = "full", guess=None):  # guess: ignored (no warm start then)
-    """Steady state of one muscle at a fixed wrist angle (θ̇ = 0).
+    """The old steady state: fibre length by Chandrupatla around a nested spindle solve.
 
-    Fibre (and intrafusal) lengths in force balance at zero velocity, a = e_m,
-    natural excitation at its static value e_n = u_h + u_rf with the static reflex
-    u_rf = k_rfs ε_if (MODEL.md §6).  A slack muscle (a = 0, slack tendon) takes the
-    length at which its tendon just becomes taut (MODEL.md §8).
-
-    Args:
-        theta: wrist angle [rad]; e_a: FES excitation of this muscle; u_h: descending
-            drive; mp: one muscle's parameters; variant: "full" (compliant tendon and
-            spindle), "simplified" (rigid tendon, no reflex) or "no_muscle" (as
-            "simplified", force reported 0).
-
-    Returns:
-        dict with ``l_m``, ``l_if``, ``a``, ``a_if``, ``e_n``, ``eps_if``, ``u_rf``,
-        ``eps_t`` (tendon strain), ``F_norm`` (force / F0), ``F`` [N], ``r`` [m],
-        ``moment`` [N·m] (signed, + = flexing) and ``residual`` (force balance / F0).
+    Same signature and outputs as :func:`wristjax.muscle.steady_state` (``guess`` is ignored).
     """
+    if variant != "full":  # unchanged by the optimisation: the library's own code
+        return _current_steady_state(theta, e_a, u_h, mp, variant)
     a_if = jnp.clip(u_h + mp.u_gamma, 0.0, 1.0)
     r = moment_arm(theta, mp.lmt_coef)
     l_rigid = rigid_fibre_length(theta, mp)
-    if variant == "full":
-        args = (theta, e_a, u_h, a_if, mp)
-        F_hi = 1.0 + passive_force(l_rigid, mp.pe_sh, mp.pe_xm)
-        eps_lo = tendon_force_inverse(F_hi + 1e-9, mp.se_sh, mp.eps0_se)
-        l_lo = l_rigid - eps_lo * mp.l_ts / mp.l0
-        # initial guess: tendon stretched by the force at the rigid length (no reflex)
-        a0 = jnp.clip(u_h + e_a, 0.0, 1.0)
-        F_g = a0 * force_length(l_rigid, a0, mp.l_sh, mp.l_oo, mp.l_shft) + passive_force(
-            l_rigid, mp.pe_sh, mp.pe_xm)
-        x0 = l_rigid - tendon_force_inverse(F_g, mp.se_sh, mp.eps0_se) * mp.l_ts / mp.l0
-        l_m = root_scalar(_q_fibre, args, l_lo, l_rigid, x0, _LM_ITERS, "chandrupatla")
-        a, eps_if, u_rf = _activation_static(l_m, e_a, u_h, a_if, mp)
-        eps_t = tendon_strain(l_m, theta, mp)
-        F_norm = tendon_force(eps_t, mp.se_sh, mp.eps0_se)
-        residual = F_norm - a * force_length(l_m, a, mp.l_sh, mp.l_oo, mp.l_shft) - passive_force(
-            l_m, mp.pe_sh, mp.pe_xm)
-    else:
-        l_m = l_rigid
-        a = jnp.clip(u_h + e_a, 0.0, 1.0)
-        eps_if = jnp.zeros_like(theta)
-        u_rf = jnp.zeros_like(theta)
-        eps_t = jnp.zeros_like(theta)
-        F_norm = a * force_length(l_m, a, mp.l_sh, mp.l_oo, mp.l_shft) + passive_force(l_m, mp.pe_sh, mp.pe_xm)
-        residual = jnp.zeros_like(theta)
-        if variant == "no_muscle":
-            F_norm = jnp.zeros_like(F_norm)
+    args = (theta, e_a, u_h, a_if, mp)
+    F_hi = 1.0 + passive_force(l_rigid, mp.pe_sh, mp.pe_xm)
+    eps_lo = tendon_force_inverse(F_hi + 1e-9, mp.se_sh, mp.eps0_se)
+    l_lo = l_rigid - eps_lo * mp.l_ts / mp.l0
+    # initial guess: tendon stretched by the force at the rigid length (no reflex)
+    a0 = jnp.clip(u_h + e_a, 0.0, 1.0)
+    F_g = a0 * force_length(l_rigid, a0, mp.l_sh, mp.l_oo, mp.l_shft) + passive_force(
+        l_rigid, mp.pe_sh, mp.pe_xm)
+    x0 = l_rigid - tendon_force_inverse(F_g, mp.se_sh, mp.eps0_se) * mp.l_ts / mp.l0
+    l_m = root_scalar(_q_fibre, args, l_lo, l_rigid, x0, _LM_ITERS, "chandrupatla")
+    a, eps_if, u_rf = _activation_static(l_m, e_a, u_h, a_if, mp)
+    eps_t = tendon_strain(l_m, theta, mp)
+    F_norm = tendon_force(eps_t, mp.se_sh, mp.eps0_se)
+    residual = F_norm - a * force_length(l_m, a, mp.l_sh, mp.l_oo, mp.l_shft) - passive_force(
+        l_m, mp.pe_sh, mp.pe_xm)
     l_if = (l_m - mp.phi_if * (1.0 + eps_if)) / (1.0 - mp.phi_if)
-    F = mp.F0 * F_norm
-    return dict(l_m=l_m, l_if=l_if, a=a, a_if=a_if, e_n=u_h + u_rf, eps_if=eps_if, u_rf=u_rf,
-                eps_t=eps_t, F_norm=F_norm, F=F, r=r, moment=F * r, residual=residual)
+    return dict(l_m=l_m, l_if=l_if, a=a, a_if=a_if, e_n=u_h + u_rf, eps_if=eps_if, u_rf=u_rf, eps_t=eps_t,
+                F_norm=F_norm, F=mp.F0 * F_norm, r=r, moment=mp.F0 * F_norm * r, residual=residual)
 
 
 @contextlib.contextmanager
