@@ -264,6 +264,10 @@ def test_parse_free_names_and_errors():
         parse_free(["J"], p, 1, bounds={"J": (0.004, 0.01)})
     with pytest.raises(ValueError, match="method must be"):
         fit([], p, free=["J"], method="sgd")
+    for kw, name in ((dict(max_step=-0.5), "max_step"), (dict(se_tol=0.0), "se_tol"),
+                     (dict(learning_rate=float("nan")), "learning_rate")):
+        with pytest.raises(ValueError, match=name):
+            fit([], p, free=["J"], method="lm", **kw)
 
 
 # ------------------------------------------------------------------------------------

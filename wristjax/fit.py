@@ -624,6 +624,9 @@ def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds
         raise ValueError(f"grad_mode must be 'auto', 'forward' or 'reverse', got {grad_mode!r}")
     if not (isinstance(n_restarts, int) and n_restarts >= 1):
         raise ValueError(f"n_restarts must be an int >= 1, got {n_restarts!r}")
+    for name, val in (("max_step", max_step), ("se_tol", se_tol), ("learning_rate", learning_rate)):
+        if not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
+            raise ValueError(f"{name} must be a positive finite number, got {val!r}")
     if n_steps is None:
         n_steps = {"adam": 300, "lbfgs": 100, "lm": 50}[method]
     if not (isinstance(n_steps, int) and n_steps >= 1):

@@ -41,6 +41,11 @@ def register(sub) -> None:
     p.add_argument("--restarts", type=int, default=1, help="random restarts, batched (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="seed of the restart perturbations (default: %(default)s)")
     p.add_argument("--dt", type=float, default=2e-4, help="integration step [s] (default: %(default)s)")
+    p.add_argument("--max-step", type=float, default=0.5,
+                   help="lm: bound on one step's change of a log/logit coordinate or phase (default: %(default)s)")
+    p.add_argument("--se-tol", type=float, default=0.01,
+                   help="lm: stop when the remaining Gauss-Newton step is below this many standard errors "
+                        "(default: %(default)s)")
     p.add_argument("--tremor-amplitude", type=float, default=None,
                    help="start value of the tremor moment amplitude [N m] (default: none, 0.05 when free)")
     p.add_argument("--tremor-frequency", type=float, default=None,
@@ -96,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     res = fit(recs, params, free=args.free, drive0=drive0 or None, variant=args.variant, dt=args.dt,
               method=args.method, n_steps=args.n_steps, learning_rate=args.lr, n_restarts=args.restarts,
               key=jax.random.PRNGKey(args.seed), sigma_rate=args.sigma_rate, sigma_angle=args.sigma_angle,
-              progress=lambda k, n, loss: _bar(k, n, loss, t0))
+              max_step=args.max_step, se_tol=args.se_tol, progress=lambda k, n, loss: _bar(k, n, loss, t0))
     print()
     out = Path(args.out)
     paths = save_fit(res, out, truth=truth)
