@@ -21,20 +21,16 @@ def _sim(p, inp, **kw):
 
 
 # ------------------------------------------------------------------ parameters
-@pytest.mark.parametrize("field,value", [("F0", math.nan), ("l_sh", math.nan), ("J", math.nan), ("k_p", math.inf)])
-def test_nan_parameters(p3, inp3, field, value):
-    bad = p3.replace(**{field: value})
-    with pytest.raises(ValueError, match=rf"\.{field}\b.*NaN or infinite"):
-        wj.validate_params(bad)
-    with pytest.raises(ValueError, match=rf"\.{field}\b"):
-        _sim(bad, inp3)
+_BAD_VALUES = [(f, v, "NaN or infinite") for f, v in
+               (("F0", math.nan), ("l_sh", math.nan), ("J", math.nan), ("k_p", math.inf))] + [
+    (f, v, "must be") for f, v in (("F0", -400.0), ("l0", -0.06), ("T_en", 0.0), ("J", -0.003),
+                                   ("k_rfs", -1.0), ("tau_d", -0.02), ("b_p", -0.01), ("v_vm", 0.0))]
 
 
-@pytest.mark.parametrize("field,value", [("F0", -400.0), ("l0", -0.06), ("T_en", 0.0), ("J", -0.003),
-                                         ("k_rfs", -1.0), ("tau_d", -0.02), ("b_p", -0.01), ("v_vm", 0.0)])
-def test_negative_parameters(p3, inp3, field, value):
+@pytest.mark.parametrize("field,value,msg", _BAD_VALUES)
+def test_nan_and_out_of_range_parameters(p3, inp3, field, value, msg):
     bad = p3.replace(**{field: value})
-    with pytest.raises(ValueError, match=rf"\.{field}\b.*must be"):
+    with pytest.raises(ValueError, match=rf"\.{field}\b.*{msg}"):
         wj.validate_params(bad)
     with pytest.raises(ValueError, match=rf"\.{field}\b"):
         _sim(bad, inp3)

@@ -278,7 +278,7 @@ def test_full_model_recovery_rate_and_angle():
     """Full model (spindles, reflex, compliant tendon) on the 2 s NPZ recording with
     rate (deg/s in the file) and angle: recovery from 30 % off within 3 s.e. and 10 %.
 
-    This failed (strict xfail) until the LM step was bounded (``max_step``): the first
+    This was a documented known failure until the LM step was bounded (``max_step``): the first
     Gauss-Newton step from 30 % off sent b_p from 0.021 to 4e-4 and a later one to
     4e-14, where its log-coordinate column vanishes, and LM settled at loss 9.32 with
     b_p = 0 and the tremor amplitude compensating (README 'Fitting recordings')."""
