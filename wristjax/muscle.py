@@ -20,7 +20,8 @@ Steady state (:func:`steady_state`): one bracketed Newton solve per muscle, in t
 intrafusal length l_if.  Given l_if, the resting spindle's strain and the fibre
 length are explicit (ε_if = F_s^{-1}(a_if f_l(l_if) + F_pe(l_if)), l_m = (1 - φ) l_if
 + φ (1 + ε_if)), so no solve is nested in another; this made the steady state about
-20× cheaper than solving ε_if(l_m) inside a solve for l_m (benchmarks/bench_maps.py).
+20× cheaper per evaluation than solving ε_if(l_m) inside a solve for l_m (13 µs -> 0.7 µs;
+the 101² map 11× faster, benchmarks/bench_hotpath.py).
 """
 
 from __future__ import annotations
