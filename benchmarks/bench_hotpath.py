@@ -3,7 +3,8 @@
 Profiling the map and tremor workloads showed the time in two places of ``wristjax/muscle.py``:
 
 * the steady state of one muscle nested a spindle solve (12 Chandrupatla steps) inside the fibre
-  solve (12 more): 13 µs per muscle evaluation, 97 % of the map;
+  solve (12 more): 13 µs per muscle evaluation, nearly all of the map's time (about 5 evaluations of
+  3 muscles per grid point);
 * the compliant-tendon CE velocity (and the intrafusal one) took 8 safeguarded Newton steps per RK4
   stage: about half of a tremor simulation.
 

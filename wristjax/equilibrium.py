@@ -241,6 +241,18 @@ def _ss_and_slope(params, theta, e_a, u_h, M_e, variant, guess=None):
     return ss, dss, net, dnet
 
 
+def _moment_slopes(params, theta, e_a, u_h, M_e, variant, method, fd_step, dss, dnet):
+    """(dmoment_i/dθ (M,), dF_i/dθ (M,), dnet/dθ) at θ: the exact jvp values ``dss``, ``dnet`` for
+    method "implicit", or the paper's central difference of the re-settled muscles for "fd"."""
+    if method != "fd":
+        return dss["moment"], dss["F"], dnet
+    ssp = muscle_steady_states(params, theta + fd_step, e_a, u_h, variant)
+    ssm = muscle_steady_states(params, theta - fd_step, e_a, u_h, variant)
+    h2 = 2.0 * fd_step
+    dnet = (_net_terms(params, theta + fd_step, ssp, M_e) - _net_terms(params, theta - fd_step, ssm, M_e)) / h2
+    return (ssp["moment"] - ssm["moment"]) / h2, (ssp["F"] - ssm["F"]) / h2, dnet
+
+
 @partial(jax.custom_jvp, nondiff_argnums=(0,))
 def _ift(f, x, args):
     """x (a root of f(·, args), found without derivatives) made implicitly differentiable."""
@@ -316,16 +328,7 @@ def _finish_point(params, e_a, u_h, M_e, grid, mg, variant, n_scan, n_polish, to
     theta = _ift(f, x, args)
     theta = jnp.where(at_limit, cst(lim), theta)
     ss, dss, net, dnet = _ss_and_slope(params, theta, e_a, u_h, M_e, variant, None if guess is None else cst(guess))
-    if stiffness_method == "fd":
-        ssp = muscle_steady_states(params, theta + fd_step, e_a, u_h, variant)
-        ssm = muscle_steady_states(params, theta - fd_step, e_a, u_h, variant)
-        dmom = (ssp["moment"] - ssm["moment"]) / (2.0 * fd_step)
-        dF = (ssp["F"] - ssm["F"]) / (2.0 * fd_step)
-        netp = _net_terms(params, theta + fd_step, ssp, M_e)
-        netm = _net_terms(params, theta - fd_step, ssm, M_e)
-        dnet = (netp - netm) / (2.0 * fd_step)
-    else:
-        dmom, dF = dss["moment"], dss["F"]
+    dmom, dF, dnet = _moment_slopes(params, theta, e_a, u_h, M_e, variant, stiffness_method, fd_step, dss, dnet)
     roles = np.array([r == "flexor" for r in params.muscles.roles])
     k_i = -dmom
     k_mtf = jnp.sum(jnp.where(roles, k_i, 0.0), -1)
@@ -369,8 +372,9 @@ def _options(variant, stiffness_method, fd_step, n_scan, n_polish, tol):
 def default_tol(dtype) -> float:
     """Default convergence tolerance on |net moment| [N·m]: sqrt(machine eps of ``dtype``) × 1 N·m.
 
-    1.5e-8 N·m in float64 (solves reach ~1e-12), 3.5e-4 N·m in float32 (solves reach ~1e-4:
-    the nested steady states lose a few digits), so float32 maps are not all "failed".
+    1.5e-8 N·m in float64 (the default map's residuals stay below 3e-11), 3.5e-4 N·m in float32
+    (residuals up to 1.6e-4 on the 101² map: the muscle solves and the net moment, a difference of
+    moments of several N·m, lose digits), so float32 maps are not all "failed".
     """
     return float(np.sqrt(np.finfo(np.dtype(dtype)).eps))
 
@@ -452,15 +456,7 @@ def _stiffness_points(params, theta, e_af, e_ae, u_h, M_e, variant, method, fd_s
     def one(th, ef, ee):
         e_a = channel_to_muscles(params, jnp.stack([ef, ee]))
         ss, dss, net, dnet = _ss_and_slope(params, th, e_a, u_h, M_e, variant)
-        if method == "fd":
-            ssp = muscle_steady_states(params, th + fd_step, e_a, u_h, variant)
-            ssm = muscle_steady_states(params, th - fd_step, e_a, u_h, variant)
-            dmom = (ssp["moment"] - ssm["moment"]) / (2.0 * fd_step)
-            dnet = (_net_terms(params, th + fd_step, ssp, M_e) - _net_terms(params, th - fd_step, ssm, M_e)) / (
-                2.0 * fd_step)
-            dF = (ssp["F"] - ssm["F"]) / (2.0 * fd_step)
-        else:
-            dmom, dF = dss["moment"], dss["F"]
+        dmom, dF, dnet = _moment_slopes(params, th, e_a, u_h, M_e, variant, method, fd_step, dss, dnet)
         k_i = -dmom
         k_mtf = jnp.sum(jnp.where(roles, k_i, 0.0))
         k_mte = jnp.sum(jnp.where(roles, 0.0, k_i))
