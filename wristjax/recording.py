@@ -452,8 +452,8 @@ def detrend(x, order: int = 1):
     n = x.shape[-1]
     s = np.linspace(-1.0, 1.0, n)
     V = np.stack([s**k for k in range(order + 1)], 1)
-    P = V @ np.linalg.pinv(V)  # projector onto the trend space (N, N)
-    return x - xp.asarray(P) @ x
+    # x - V (V⁺ x): the projection onto the trend space without forming the (N, N) projector
+    return x - xp.asarray(V) @ (xp.asarray(np.linalg.pinv(V)) @ x)
 
 
 def bandpass(x, sampling_rate: float, low: float | None = None, high: float | None = None, *,

@@ -1,0 +1,667 @@
+"""Raw IMU traces: CSV import, unit conversion, the flexion-extension axis, FES event tables.
+
+A *raw IMU trace* is what a watch or a hand-mounted sensor gives: a time column and
+1-3 gyroscope axes (deg/s or rad/s) in the sensor's own frame, optionally 1-3
+accelerometer axes (g or m/s²), at a constant sampling rate, with no model-ready
+columns.  :func:`load_imu` reads one into an :class:`ImuRecording` (SI units: s,
+rad/s, m/s², Hz) and reduces the gyroscope to one angular rate about the hand's
+flexion-extension axis, taken from
+
+* a named axis (``axis="x"`` or a column name),
+* a given direction in the sensor frame (``axis=(0.2, 0.9, 0.1)``, normalised), or
+* the principal axis of the tremor band (``axis="pca"``, the default for 2-3 axes):
+  the gyroscope is band-passed to ``tremor_band`` (3-8 Hz,
+  :func:`wristjax.recording.bandpass`) and the axis is the leading eigenvector of the
+  3 x 3 covariance of the band-passed rates.
+
+Whatever the method, :attr:`AxisInfo.tremor_power_fraction` says how much of the
+tremor-band power of all axes together the chosen axis keeps (uᵀCu / tr C for the
+band-passed covariance C; 1 = all of it).  The principal axis maximises it; its sign
+is arbitrary (the largest direction component is made positive): a watch cannot tell
+flexion from extension, so pass ``flexion_sign=-1`` where the mounting says so.
+
+CSV layout (the shipped trace ``../shared/data/paradigma_ppp_watch/gyroscope_0_365s.csv``
+loads with no options)::
+
+    # any comment lines; "key: value" pairs (e.g. sampling_rate_hz: 100) are kept
+    time_s,gyro_x_deg_s,gyro_y_deg_s,gyro_z_deg_s[,acc_x_g,...]
+    0.00,-115.671,32.0122,-26.0976
+    ...
+
+Column names carrying their unit are recognised: a suffix (``_deg_s``, ``_dps``,
+``_rad_s``, ``_g``, ``_m_s2``, ``_mps2``, ``_s``, ``_ms``) or a bracket
+(``gyro_x [deg/s]``, ``acc_z (m/s^2)``).  Gyroscope columns start with ``gyro``/``gyr``/
+``omega``/``angular_rate``, accelerometer columns with ``acc``, the time column is
+``time``/``t``/``timestamp`` (with a unit).  Anything else is given by arguments:
+``time_column``, ``gyro_columns``, ``accel_columns`` (names) and ``units``
+(``{column: unit}``).
+
+An optional FES *event table* (:func:`load_events`, a separate CSV) lists stimulation
+changes: ``time_s, channel, excitation`` (direct FES excitation in [0, 1]) or
+``time_s, channel, amplitude_mA, pulse_width_us, frequency_hz`` (a pulse train; any
+unit suffix of the recording format); each row sets that channel (``flexor``/
+``extensor`` or 0/1) from its time on, until the channel's next row (zero-order hold;
+0 before the first row).  Its times must lie in the recording's time range.
+
+Every malformed input raises ``ValueError`` naming the file and the line, column or
+argument: unknown units, NaN gaps, a time column that is not strictly increasing or
+not uniformly sampled, a missing column or axis, a malformed row, an event out of
+range.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io as _io
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+# Existing wristjax functionality used here (one place, for the package re-layout):
+from .recording import CHANNELS, FORMAT, Recording, _UNITS, _validate, bandpass
+
+__all__ = [
+    "TREMOR_BAND",
+    "AxisInfo",
+    "Events",
+    "ImuRecording",
+    "load_imu",
+    "load_events",
+    "tremor_axis",
+    "events_to_stim",
+]
+
+#: default tremor band [Hz] of the principal-axis estimate (and of :mod:`wristjax.episodes`)
+TREMOR_BAND = (3.0, 8.0)
+G0 = 9.80665  # standard gravity [m/s²]
+#: samples this close to either end [s] are left out of the band covariance: the FFT band-pass
+#: (:func:`wristjax.recording.bandpass`, 0.5 Hz ramps) smears the wrap-around step over ≈ 1/0.5 Hz
+EDGE_S = 2.0
+
+# unit tables: quantity kind -> {unit: factor to SI}; rate, time, amplitude, width, frequency
+# come from the recording format, acceleration is new here.
+_IMU_UNITS = {
+    "time": {"s": 1.0, "ms": 1e-3},
+    "rate": dict(_UNITS["rate"]),
+    "accel": {"m/s^2": 1.0, "g": G0},
+    "excitation": dict(_UNITS["excitation"]),
+    "amplitude": dict(_UNITS["amplitude"]),
+    "pulse_width": dict(_UNITS["pulse_width"]),
+    "frequency": dict(_UNITS["frequency"]),
+}
+# spellings of units in column names / arguments -> canonical unit
+_ALIASES = {
+    "s": "s", "sec": "s", "ms": "ms",
+    "deg/s": "deg/s", "deg_s": "deg/s", "dps": "deg/s", "°/s": "deg/s",
+    "rad/s": "rad/s", "rad_s": "rad/s", "rps": "rad/s",
+    "g": "g", "m/s^2": "m/s^2", "m/s2": "m/s^2", "m_s2": "m/s^2", "mps2": "m/s^2", "m/s²": "m/s^2",
+    "m_s_2": "m/s^2",
+    "1": "1", "-": "1", "a": "A", "ma": "mA", "us": "us", "µs": "us", "hz": "Hz",
+}
+_SUFFIXES = ("deg_s", "rad_s", "dps", "rps", "m_s_2", "m_s2", "mps2", "ms", "s", "g", "hz", "ma", "us", "a")
+_GYRO_PREFIX = ("gyroscope", "gyro", "gyr", "angular_rate", "omega")
+_ACC_PREFIX = ("accelerometer", "accel", "acc")
+_TIME_NAMES = ("time", "t", "timestamp")
+
+
+@dataclass(frozen=True)
+class AxisInfo:
+    """Which flexion-extension axis was used and what it keeps.
+
+    Attributes:
+        method: ``"named"`` (one sensor axis), ``"direction"`` (a given vector) or
+            ``"pca"`` (principal axis of the tremor band).
+        direction: unit vector in the sensor frame, shape (K,) for K gyroscope axes
+            (already multiplied by ``flexion_sign``).
+        label: the axis name (``"x"``), the vector, or ``"pca"``.
+        tremor_band: (low, high) [Hz] of the band the power fraction is measured in.
+        tremor_power_fraction: fraction of the tremor-band power of all K axes that the
+            projection keeps, uᵀCu / tr C, in [0, 1].
+        spans: time spans [s] the covariance was computed over (None = whole trace).
+    """
+
+    method: str
+    direction: np.ndarray
+    label: str
+    tremor_band: tuple
+    tremor_power_fraction: float
+    spans: tuple | None = None
+
+
+@dataclass(frozen=True)
+class Events:
+    """FES event table in SI units (each row: from ``time`` on, channel holds these values).
+
+    Attributes:
+        time: [s], shape (E,), sorted.
+        channel: 0 = flexor, 1 = extensor, (E,) int.
+        kind: ``"excitation"`` or ``"pulses"``.
+        values: per column, (E,): ``excitation`` [1], or ``amplitude`` [A],
+            ``pulse_width`` [s], ``frequency`` [Hz].
+        source: file name ("" in memory).
+    """
+
+    time: np.ndarray
+    channel: np.ndarray
+    kind: str
+    values: dict
+    source: str = ""
+
+
+@dataclass(frozen=True)
+class ImuRecording:
+    """A raw IMU trace in SI units, reduced to one flexion-extension rate.
+
+    Attributes:
+        t: sample times [s], (N,), uniform and strictly increasing.
+        rate: angular rate about the flexion-extension axis [rad/s], (N,).
+        gyro: the gyroscope axes [rad/s], (N, K).
+        gyro_axes: names of the K axes (``"x"``, ``"y"``, ``"z"``).
+        axis: :class:`AxisInfo` (how ``rate`` was made).
+        fs: sampling rate [Hz].
+        accel: accelerometer [m/s²], (N, KA), or None.
+        accel_axes: names of the KA accelerometer axes.
+        events: :class:`Events` or None.
+        metadata: the comment block's ``key: value`` pairs and the column units read.
+        source: file the trace was read from.
+    """
+
+    t: np.ndarray
+    rate: np.ndarray
+    gyro: np.ndarray
+    gyro_axes: tuple
+    axis: AxisInfo
+    fs: float
+    accel: np.ndarray | None = None
+    accel_axes: tuple = ()
+    events: Events | None = None
+    metadata: dict = field(default_factory=dict)
+    source: str = ""
+
+    @property
+    def n(self) -> int:
+        """Number of samples N."""
+        return int(self.t.shape[0])
+
+    def with_axis(self, axis="pca", *, tremor_band=TREMOR_BAND, spans=None, flexion_sign: float = 1.0):
+        """Copy with ``rate`` re-projected (e.g. the principal axis over detected episodes).
+
+        Args:
+            axis: as in :func:`load_imu`.
+            tremor_band: (low, high) [Hz].
+            spans: (start, end) pairs [s]: compute the band covariance over these only.
+            flexion_sign: +1 or -1, multiplies the direction.
+        """
+        info = tremor_axis(self.gyro, self.fs, axis, axes=self.gyro_axes, tremor_band=tremor_band, t=self.t,
+                           spans=spans, flexion_sign=flexion_sign, src=self.source or "imu")
+        return dataclasses.replace(self, rate=self.gyro @ info.direction, axis=info)
+
+    def to_recording(self, *, subject: str = "", session: str = "") -> Recording:
+        """The :class:`~wristjax.recording.Recording` (rate, and stimulation from the events).
+
+        Events become zero-order-hold stimulation columns (:func:`events_to_stim`).  The
+        sign convention is the axis's (see :class:`AxisInfo`); no wrist angle.
+        """
+        cols = {"time_s": self.t, "angular_rate": self.rate}
+        units = {"angular_rate": "rad/s"}
+        if self.events is not None:
+            for k, v in events_to_stim(self.events, self.t).items():
+                cols[k] = v
+                units[k] = {"excitation": "1", "amplitude": "A", "pulse_width": "s", "frequency": "Hz"}[
+                    k.rsplit("_", 1)[0]]
+        meta = {"format": FORMAT, "sampling_rate_hz": repr(float(self.fs)), "units": units,
+                "subject": subject or self.metadata.get("subject", ""), "session": session or "imu",
+                "sensor_axis": "flexion", "imu_axis": self.axis.label,
+                "imu_tremor_power_fraction": f"{self.axis.tremor_power_fraction:.4f}"}
+        return _validate(self.source or "imu", cols, meta)
+
+
+# --------------------------------------------------------------------------------------
+# CSV reading
+# --------------------------------------------------------------------------------------
+def _read_table(p: Path):
+    """Comment block (``key: value`` pairs), header and numeric rows, with file line numbers.
+
+    Non-numeric cells raise naming the line and column, except in ``text_columns``
+    (returned as strings).  Empty cells / nan / na become NaN.
+    """
+    if not p.exists():
+        raise ValueError(f"{p}: file not found")
+    meta, header, rows, lines = {}, None, [], []
+    with open(p, newline="") as fh:
+        for lineno, line in enumerate(fh, start=1):
+            s = line.strip()
+            if not s:
+                continue
+            if s.startswith("#"):
+                for part in s.lstrip("#").split(";"):
+                    if ":" in part and header is None:
+                        k, v = part.split(":", 1)
+                        meta[k.strip()] = v.strip()
+                continue
+            cells = [c.strip() for c in next(csv.reader(_io.StringIO(s)))]
+            if header is None:
+                if len(set(cells)) != len(cells):
+                    dup = sorted({c for c in cells if cells.count(c) > 1})
+                    raise ValueError(f"{p}: line {lineno}: repeated column name(s) {dup} in the header")
+                header = cells
+                continue
+            if len(cells) != len(header):
+                raise ValueError(f"{p}: line {lineno}: malformed row: {len(cells)} values but the header has "
+                                 f"{len(header)} columns")
+            rows.append(cells)
+            lines.append(lineno)
+    if header is None:
+        raise ValueError(f"{p}: no column header line (expected e.g. 'time_s,gyro_x_deg_s,...')")
+    if not rows:
+        raise ValueError(f"{p}: no data rows after the header")
+    return meta, header, rows, lines
+
+
+def _numeric(p, header, rows, lines, col):
+    j = header.index(col)
+    out = np.empty(len(rows))
+    for i, r in enumerate(rows):
+        x = r[j]
+        if x == "" or x.lower() in ("nan", "na", "null"):
+            out[i] = np.nan
+            continue
+        try:
+            out[i] = float(x)
+        except ValueError:
+            raise ValueError(f"{p}: line {lines[i]}: column '{col}' holds {x!r}, not a number") from None
+    return out
+
+
+def _split_unit(name: str):
+    """Column name -> (base name, canonical unit or None, unit as written or None)."""
+    m = re.match(r"^(.*?)\s*[\[(]\s*([^\])]+?)\s*[\])]$", name)
+    if m:
+        raw = m.group(2)
+        return m.group(1).strip().lower(), _ALIASES.get(raw.lower(), _ALIASES.get(raw)), raw
+    low = name.lower()
+    for suf in _SUFFIXES:
+        if low.endswith("_" + suf) and len(low) > len(suf) + 1:
+            return low[: -len(suf) - 1], _ALIASES[suf], suf
+    return low, None, None
+
+
+def _role(base: str):
+    """(role, axis label) of a column base name: role in {'time', 'gyro', 'accel', None}."""
+    if base in _TIME_NAMES:
+        return "time", ""
+    for kind, prefixes in (("gyro", _GYRO_PREFIX), ("accel", _ACC_PREFIX)):
+        for pre in prefixes:
+            if base.startswith(pre):
+                return kind, base[len(pre):].strip("_ ") or base
+    return None, ""
+
+
+def _unit_factor(src, col, kind, unit, raw=None):
+    allowed = ", ".join(_IMU_UNITS[kind])
+    if unit is None:
+        if raw is not None:
+            raise ValueError(f"{src}: unknown unit {raw!r} in column '{col}' (allowed: {allowed})")
+        raise ValueError(f"{src}: no unit for column '{col}': give units={{'{col}': ...}} ({allowed}) or put the "
+                         f"unit in its name (e.g. '{col}_deg_s')")
+    canon = _ALIASES.get(str(unit).lower(), _ALIASES.get(str(unit), str(unit)))
+    if canon not in _IMU_UNITS[kind]:
+        raise ValueError(f"{src}: unknown unit {unit!r} for column '{col}' (allowed: {allowed})")
+    return _IMU_UNITS[kind][canon], canon
+
+
+def _check_finite(src, col, a, lines):
+    bad = ~np.isfinite(a)
+    if bad.any():
+        i0 = int(np.argmax(bad))
+        i1 = i0
+        while i1 + 1 < a.shape[0] and bad[i1 + 1]:
+            i1 += 1
+        span = "" if i1 == i0 else f" to line {lines[i1]}"
+        raise ValueError(f"{src}: line {lines[i0]}{span}: NaN/missing value in column '{col}' "
+                         f"({int(bad.sum())} missing in all); fill or cut the gap first")
+
+
+def _check_time(src, col, t, lines, sampling_rate, meta, tol):
+    """Strictly increasing, uniform time; returns the sampling rate [Hz]."""
+    if t.shape[0] < 2:
+        raise ValueError(f"{src}: a trace needs at least 2 samples, got {t.shape[0]}")
+    d = np.diff(t)
+    if np.any(d <= 0):
+        i = int(np.argmax(d <= 0)) + 1
+        what = "duplicated" if d[i - 1] == 0 else "goes backwards"
+        raise ValueError(f"{src}: line {lines[i]}: time {what} in column '{col}' ({t[i]:g} s after "
+                         f"{t[i - 1]:g} s); time must be strictly increasing")
+    ts = float(np.median(d))
+    fs = 1.0 / ts
+    given = sampling_rate if sampling_rate is not None else meta.get("sampling_rate_hz")
+    if given is not None:
+        try:
+            fs_g = float(str(given).split()[0])
+        except ValueError:
+            raise ValueError(f"{src}: sampling_rate_hz {given!r} is not a number") from None
+        if not (fs_g > 0 and math.isfinite(fs_g)):
+            raise ValueError(f"{src}: sampling_rate must be > 0 Hz, got {given!r}")
+        if abs(fs_g * ts - 1.0) > tol:
+            raise ValueError(f"{src}: sampling rate {fs_g:g} Hz does not match the time column "
+                             f"(median spacing {ts:.6g} s = {fs:.6g} Hz)")
+        fs, ts = fs_g, 1.0 / fs_g
+    jit = np.abs(d - ts) > tol * ts
+    if jit.any():
+        i = int(np.argmax(jit)) + 1
+        raise ValueError(f"{src}: line {lines[i]}: time column '{col}' is not uniformly sampled at {fs:g} Hz "
+                         f"(step {d[i - 1]:.6g} s, expected {ts:.6g} s; tolerance {tol:g} of a step); resample "
+                         f"or cut the gap first")
+    return fs
+
+
+def _pick_columns(src, header, time_column, gyro_columns, accel_columns):
+    parsed = {c: _split_unit(c) for c in header}
+    roles = {c: _role(parsed[c][0]) for c in header}
+    for name, cols in (("gyro_columns", gyro_columns), ("accel_columns", accel_columns),
+                       ("time_column", None if time_column is None else [time_column])):
+        for c in cols or ():
+            if c not in header:
+                raise ValueError(f"{src}: {name}: column '{c}' is not in the file (columns: {header})")
+    if time_column is None:
+        cand = [c for c in header if roles[c][0] == "time"]
+        if len(cand) != 1:
+            raise ValueError(f"{src}: cannot tell the time column ({'none' if not cand else cand} of {header} look "
+                             f"like one); give time_column=")
+        time_column = cand[0]
+    if gyro_columns is None:
+        gyro_columns = [c for c in header if roles[c][0] == "gyro"]
+        if not gyro_columns:
+            raise ValueError(f"{src}: no gyroscope column found in {header} (names starting with 'gyro'); give "
+                             f"gyro_columns=")
+    if accel_columns is None:
+        accel_columns = [c for c in header if roles[c][0] == "accel"]
+    for name, cols in (("gyro_columns", gyro_columns), ("accel_columns", accel_columns)):
+        if len(cols) > 3:
+            raise ValueError(f"{src}: {name}: at most 3 axes, got {list(cols)}")
+    if not (1 <= len(gyro_columns)):
+        raise ValueError(f"{src}: gyro_columns: need 1-3 gyroscope columns")
+    return parsed, roles, time_column, list(gyro_columns), list(accel_columns)
+
+
+def _axis_names(cols, parsed, roles):
+    names = []
+    for c in cols:
+        lab = roles[c][1] or parsed[c][0]
+        names.append(lab if lab not in names else c)
+    return tuple(names)
+
+
+def load_imu(path, *, time_column: str | None = None, gyro_columns=None, accel_columns=None,
+             units: dict | None = None, axis=None, flexion_sign: float = 1.0, tremor_band=TREMOR_BAND,
+             sampling_rate: float | None = None, events=None, time_tolerance: float = 1e-3) -> ImuRecording:
+    """Read a raw IMU CSV trace into SI units and reduce it to one flexion-extension rate.
+
+    Args:
+        path: the CSV file (see the module docstring for the layout).
+        time_column: name of the time column (default: the one named time/t/timestamp).
+        gyro_columns: 1-3 gyroscope column names (default: those starting with ``gyro``).
+        accel_columns: 0-3 accelerometer column names (default: those starting with ``acc``).
+        units: ``{column: unit}`` for columns whose names carry no unit (time: s, ms;
+            gyroscope: deg/s, rad/s; accelerometer: g, m/s^2).
+        axis: flexion-extension axis: an axis name (``"x"``) or gyroscope column name, a
+            direction vector of length K (sensor frame), or ``"pca"`` (principal axis of
+            the tremor band; default for K >= 2; a single axis is used as is).
+        flexion_sign: +1 or -1, multiplies the chosen direction (a watch cannot tell).
+        tremor_band: (low, high) [Hz] for the principal axis and the power fraction.
+        sampling_rate: expected rate [Hz]; default: the ``sampling_rate_hz`` comment if
+            present, else 1 / median time step.
+        events: an :class:`Events` table or the path of an event CSV (:func:`load_events`).
+        time_tolerance: allowed jitter of the time step, as a fraction of a step.
+
+    Returns:
+        :class:`ImuRecording` (t [s], rate [rad/s], gyro [rad/s], accel [m/s²], fs [Hz]).
+
+    Raises:
+        ValueError: naming the file and line, column or argument at fault.
+    """
+    p = Path(path)
+    src = str(p)
+    if flexion_sign not in (1, -1, 1.0, -1.0):
+        raise ValueError(f"flexion_sign must be +1 or -1, got {flexion_sign!r}")
+    meta, header, rows, lines = _read_table(p)
+    parsed, roles, tcol, gcols, acols = _pick_columns(src, header, time_column, gyro_columns, accel_columns)
+    units = dict(units or {})
+    for c in units:
+        if c not in header:
+            raise ValueError(f"{src}: units: column '{c}' is not in the file (columns: {header})")
+
+    def column(c, kind):
+        u, raw = units.get(c, parsed[c][1]), None if c in units else parsed[c][2]
+        f, canon = _unit_factor(src, c, kind, u, raw)
+        a = _numeric(p, header, rows, lines, c)
+        _check_finite(src, c, a, lines)
+        return a * f, canon
+
+    t, tu = column(tcol, "time")
+    fs = _check_time(src, tcol, t, lines, sampling_rate, meta, time_tolerance)
+    read_units = {tcol: tu}
+    gyro = []
+    for c in gcols:
+        a, u = column(c, "rate")
+        gyro.append(a)
+        read_units[c] = u
+    gyro = np.stack(gyro, 1)
+    accel = None
+    if acols:
+        acc = []
+        for c in acols:
+            a, u = column(c, "accel")
+            acc.append(a)
+            read_units[c] = u
+        accel = np.stack(acc, 1)
+    g_axes = _axis_names(gcols, parsed, roles)
+    if axis is None:
+        axis = "pca" if len(gcols) > 1 else g_axes[0]
+    if isinstance(axis, str) and axis in gcols:
+        axis = g_axes[gcols.index(axis)]
+    info = tremor_axis(gyro, fs, axis, axes=g_axes, tremor_band=tremor_band, flexion_sign=flexion_sign, src=src)
+    if events is not None and not isinstance(events, Events):
+        events = load_events(events, t_range=(float(t[0]), float(t[-1])))
+    elif events is not None:
+        _check_event_range(events, (float(t[0]), float(t[-1])), events.source or "events", None)
+    meta = dict(meta, units=read_units, gyro_columns=gcols, accel_columns=acols)
+    return ImuRecording(t=t, rate=gyro @ info.direction, gyro=gyro, gyro_axes=g_axes, axis=info, fs=float(fs),
+                        accel=accel, accel_axes=_axis_names(acols, parsed, roles), events=events, metadata=meta,
+                        source=src)
+
+
+# --------------------------------------------------------------------------------------
+# the flexion-extension axis
+# --------------------------------------------------------------------------------------
+def tremor_axis(gyro, fs: float, axis="pca", *, axes=None, tremor_band=TREMOR_BAND, t=None, spans=None,
+                flexion_sign: float = 1.0, src: str = "imu") -> AxisInfo:
+    """The flexion-extension direction and the fraction of tremor-band power it keeps.
+
+    Args:
+        gyro: angular rates [rad/s], (N, K).
+        fs: sampling rate [Hz].
+        axis: an axis name in ``axes``, a direction (K,), or ``"pca"``.
+        axes: names of the K axes (default x, y, z).
+        tremor_band: (low, high) [Hz]; each axis is band-passed with
+            :func:`wristjax.recording.bandpass` before the covariance C (K, K), which
+            leaves out the first and last :data:`EDGE_S` seconds (the filter's edge
+            transient; 1/8 of the trace when shorter than 16 s).
+        t: sample times [s], (N,), needed with ``spans``.
+        spans: (start, end) pairs [s]; restrict C to these samples (e.g. tremor episodes).
+        flexion_sign: +1 or -1.
+        src: name for error messages.
+
+    Returns:
+        :class:`AxisInfo`; ``tremor_power_fraction`` = uᵀCu / tr C.
+    """
+    gyro = np.asarray(gyro, float)
+    if gyro.ndim != 2 or not (1 <= gyro.shape[1] <= 3):
+        raise ValueError(f"{src}: gyro must have shape (N, K) with K in 1..3, got {gyro.shape}")
+    k = gyro.shape[1]
+    axes = tuple(axes) if axes is not None else ("x", "y", "z")[:k]
+    lo, hi = (float(v) for v in tremor_band)
+    if not (0 < lo < hi < fs / 2):
+        raise ValueError(f"tremor_band must satisfy 0 < low < high < fs/2 = {fs / 2:g} Hz, got {tremor_band}")
+    n = gyro.shape[0]
+    xb = np.stack([bandpass(gyro[:, j], fs, lo, hi) for j in range(k)], 1)
+    # leave out the FFT band-pass's wrap-around transient at both ends (EDGE_S, or 1/8 of a short trace)
+    m = int(round(min(EDGE_S, n / fs / 8) * fs))
+    sel = np.zeros(n, bool)
+    sel[m: n - m] = True
+    if spans is not None:
+        if t is None:
+            raise ValueError("spans needs t (the sample times)")
+        inside = np.zeros(n, bool)
+        for a, b in spans:
+            inside |= (t >= a) & (t <= b)
+        sel &= inside
+        if sel.sum() < 2:
+            raise ValueError(f"spans: fewer than 2 samples inside {spans} (away from the ends)")
+    xb = xb[sel]
+    C = xb.T @ xb / xb.shape[0]
+    if isinstance(axis, str) and axis.lower() == "pca":
+        w, V = np.linalg.eigh(C)
+        u = V[:, -1]
+        u = u * (1.0 if u[np.argmax(np.abs(u))] >= 0 else -1.0)
+        method, label = "pca", "pca"
+    elif isinstance(axis, str):
+        if axis not in axes:
+            raise ValueError(f"{src}: axis {axis!r} does not exist (gyroscope axes: {list(axes)}, or 'pca', or a "
+                             f"direction vector)")
+        u = np.eye(k)[axes.index(axis)]
+        method, label = "named", axis
+    else:
+        u = np.asarray(axis, float).reshape(-1)
+        if u.shape[0] != k or not np.all(np.isfinite(u)) or np.linalg.norm(u) == 0:
+            raise ValueError(f"{src}: axis direction must be a finite non-zero vector of length {k} (the gyroscope "
+                             f"axes {list(axes)}), got {axis!r}")
+        u = u / np.linalg.norm(u)
+        method, label = "direction", "(" + ", ".join(f"{v:.4g}" for v in u) + ")"
+    tr = float(np.trace(C))
+    frac = float(u @ C @ u / tr) if tr > 0 else float("nan")
+    return AxisInfo(method=method, direction=float(flexion_sign) * u, label=label, tremor_band=(lo, hi),
+                    tremor_power_fraction=frac, spans=None if spans is None else tuple(map(tuple, spans)))
+
+
+# --------------------------------------------------------------------------------------
+# FES event tables
+# --------------------------------------------------------------------------------------
+_EVENT_KIND = {"excitation": "excitation", "amplitude": "amplitude", "pulse_width": "pulse_width",
+               "frequency": "frequency"}
+
+
+def _check_event_range(ev: Events, t_range, src, lines):
+    lo, hi = t_range
+    bad = (ev.time < lo - 1e-9) | (ev.time > hi + 1e-9)
+    if bad.any():
+        i = int(np.argmax(bad))
+        where = f"line {lines[i]}" if lines is not None else f"event {i}"
+        raise ValueError(f"{src}: {where}: event time {ev.time[i]:g} s is outside the recording's time range "
+                         f"[{lo:g}, {hi:g}] s")
+
+
+def load_events(path, *, t_range=None, units: dict | None = None) -> Events:
+    """Read an FES event table (see the module docstring).
+
+    Args:
+        path: CSV with ``time_s``, ``channel`` and either ``excitation`` or
+            ``amplitude_<unit>``, ``pulse_width_<unit>``, ``frequency_hz``.
+        t_range: (t_first, t_last) [s] of the recording; events outside raise.
+        units: ``{column: unit}`` for columns without a unit in their name.
+
+    Returns:
+        :class:`Events` (SI), sorted by time.
+    """
+    p = Path(path)
+    src = str(p)
+    meta, header, rows, lines = _read_table(p)
+    units = dict(units or {})
+    cols = {}
+    for c in header:
+        base, unit, raw = _split_unit(c)
+        if c in units:
+            unit, raw = units[c], None
+        if base in ("time", "t"):
+            cols["time"] = (c, unit or "s", raw)
+        elif base == "channel":
+            cols["channel"] = (c, None, None)
+        elif base in _EVENT_KIND:
+            cols[base] = (c, unit or ("1" if base == "excitation" else None), raw)
+        else:
+            raise ValueError(f"{src}: unknown event column '{c}' (expected time_s, channel, excitation or "
+                             f"amplitude_<unit>, pulse_width_<unit>, frequency_hz)")
+    for req in ("time", "channel"):
+        if req not in cols:
+            raise ValueError(f"{src}: missing column '{req}' in the event table (columns: {header})")
+    pulse = [k for k in ("amplitude", "pulse_width", "frequency") if k in cols]
+    if "excitation" in cols and pulse:
+        raise ValueError(f"{src}: give either 'excitation' or the pulse columns, not both")
+    if pulse and len(pulse) != 3:
+        raise ValueError(f"{src}: pulse columns come in threes (amplitude, pulse_width, frequency); have {pulse}")
+    if not pulse and "excitation" not in cols:
+        raise ValueError(f"{src}: the event table needs 'excitation' or amplitude/pulse_width/frequency columns")
+    kind = "pulses" if pulse else "excitation"
+    c, u, raw = cols["time"]
+    f, _ = _unit_factor(src, c, "time", u, raw)
+    time = _numeric(p, header, rows, lines, c) * f
+    _check_finite(src, c, time, lines)
+    jc = header.index(cols["channel"][0])
+    ch = np.empty(len(rows), int)
+    for i, r in enumerate(rows):
+        v = r[jc].strip().lower()
+        if v in ("flexor", "0"):
+            ch[i] = 0
+        elif v in ("extensor", "1"):
+            ch[i] = 1
+        else:
+            raise ValueError(f"{src}: line {lines[i]}: column '{cols['channel'][0]}' holds {r[jc]!r}; channels "
+                             f"are 'flexor'/0 or 'extensor'/1")
+    values = {}
+    for k in ("excitation",) if kind == "excitation" else ("amplitude", "pulse_width", "frequency"):
+        c, u, raw = cols[k]
+        f, _ = _unit_factor(src, c, k, u, raw)
+        v = _numeric(p, header, rows, lines, c)
+        _check_finite(src, c, v, lines)
+        v = v * f
+        bad = (v < 0) | ((v > 1) if k == "excitation" else False)
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            rng = "[0, 1]" if k == "excitation" else ">= 0"
+            raise ValueError(f"{src}: line {lines[i]}: column '{c}' must be {rng}, got {v[i] / f:g}")
+        values[k] = v
+    order = np.argsort(time, kind="stable")
+    ev = Events(time=time[order], channel=ch[order], kind=kind, values={k: v[order] for k, v in values.items()},
+                source=src)
+    if t_range is not None:
+        _check_event_range(Events(time, ch, kind, values, src), t_range, src, lines)
+    return ev
+
+
+def events_to_stim(events: Events, t) -> dict:
+    """Zero-order-hold stimulation columns of the recording format from an event table.
+
+    Args:
+        events: :class:`Events`.
+        t: sample times [s], (N,).
+
+    Returns:
+        dict ``{excitation_<ch>}`` or ``{amplitude_<ch>, pulse_width_<ch>, frequency_<ch>}``
+        for the channels with events, each (N,) in SI (0 before the channel's first event).
+    """
+    t = np.asarray(t, float)
+    out = {}
+    for c, name in enumerate(CHANNELS):
+        sel = events.channel == c
+        if not sel.any():
+            continue
+        te = events.time[sel]
+        idx = np.searchsorted(te, t + 1e-9, side="right") - 1
+        for k, v in events.values.items():
+            ve = v[sel]
+            out[f"{k}_{name}"] = np.where(idx >= 0, ve[np.clip(idx, 0, None)], 0.0)
+    return out
