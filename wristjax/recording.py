@@ -503,17 +503,25 @@ def bandpass(x, sampling_rate: float, low: float | None = None, high: float | No
     return out
 
 
-def dominant_frequency(x, sampling_rate: float, fmin: float = 1.0, fmax: float = 20.0) -> float:
+def dominant_frequency(x, sampling_rate: float, fmin: float = 1.0, fmax: float = 20.0, *,
+                       segment: float | None = None) -> float:
     """Frequency [Hz] of the largest spectral peak of ``x`` in [fmin, fmax].
 
     Hann window, 8x zero padding and a parabolic peak interpolation; used as the
     default starting value of the tremor frequency in :func:`wristjax.fit.fit`.
+    With ``segment`` [s], the power spectra of Hann segments of that length (50 %
+    overlap, Welch) are averaged first: the consistent estimate for a random
+    narrow-band signal, where the largest bin of one long periodogram falls anywhere
+    in the band.  ``segment=None`` (one segment: the whole series) is the plain form.
     """
     x = np.asarray(x, float)
     x = x - x.mean()
     n = x.shape[0]
-    nf = 8 * int(2 ** math.ceil(math.log2(max(n, 2))))
-    spec = np.abs(np.fft.rfft(x * np.hanning(n), n=nf))
+    L = n if segment is None else min(n, max(int(round(segment * sampling_rate)), 4))
+    nf = 8 * int(2 ** math.ceil(math.log2(max(L, 2))))
+    w = np.hanning(L)
+    segs = [x[i: i + L] - x[i: i + L].mean() for i in range(0, n - L + 1, max(L // 2, 1))]
+    spec = np.sqrt(np.mean([np.abs(np.fft.rfft(s * w, n=nf)) ** 2 for s in segs], axis=0))
     f = np.fft.rfftfreq(nf, 1.0 / sampling_rate)
     sel = np.where((f >= fmin) & (f <= fmax))[0]
     if sel.size < 3:
