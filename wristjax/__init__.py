@@ -64,6 +64,7 @@ from .recording import (  # recordings and synthetic data (issue 5)
 )
 from .imu import AxisInfo, Events, ImuRecording, load_events, load_imu  # raw IMU traces (issue 14)
 from .episodes import Episode, TremorEpisodes, detect_episodes  # tremor episodes (issue 14)
+from .drive import TremorDrive, drive_psd, drive_signal, sample_drive  # stochastic tremor drive (issue 14)
 from .fit import FitResult, IdentifiabilityWarning, fit, save_fit  # fitting recordings (issue 5)
 from . import sensitivity  # noqa: E402,F401  sensitivity studies and identifiability (issue 6)
 from .sensitivity import (  # noqa: E402

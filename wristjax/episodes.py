@@ -23,7 +23,8 @@ to any recording.
 
 Per episode (:class:`Episode`): the peak frequency (refined spectral peak of the
 episode's Welch spectrum, :func:`wristjax.recording.dominant_frequency` with
-``segment=psd_segment``, searched in ``band``), the half-power band (f_lo, f_hi) and bandwidth f_hi - f_lo of the episode's Welch PSD
+``segment=psd_segment``, searched in ``band``), the half-power band (f_lo, f_hi) and
+bandwidth f_hi - f_lo of the episode's Welch PSD
 (``psd_segment`` = 8 s Hann segments, 50 % overlap; the Hann kernel's own -3 dB width,
 1.44 / segment = 0.18 Hz, is reported as ``resolution_hz``: a bandwidth near it is
 resolution-limited), and the rms of the band-passed rate
@@ -82,7 +83,8 @@ def frame_spectra(x, fs: float, window: float, hop: float):
     n = x.shape[-1]
     W, H = int(round(window * fs)), int(round(hop * fs))
     if W < 4 or H < 1 or W > n:
-        raise ValueError(f"window = {window} s and hop = {hop} s need 4 <= window*fs <= N = {n} samples and hop*fs >= 1")
+        raise ValueError(f"window = {window} s and hop = {hop} s need 4 <= window*fs <= N = {n} samples and "
+                         f"hop*fs >= 1")
     nf = 1 + (n - W) // H
     idx = np.arange(nf)[:, None] * H + np.arange(W)[None, :]
     fr = x[..., idx]
