@@ -1,0 +1,142 @@
+"""Prototype: variable-projection start for the sinusoidal tremor drive of :func:`wristjax.fit.fit`.
+
+Issue 14 item 5.  In the sinusoid fit the drive M_e = A sin(2π f t + φ) enters with
+amplitude and phase that are *linear* once the frequency is fixed:
+A sin(2π f t + φ) = a sin(2π f t) + b cos(2π f t), a = A cos φ, b = A sin φ.  So for a
+given f and the starting muscle/joint parameters,
+
+1. the model rate is linearised in (a, b) about (a0, b0) (start 0, 0): ω ≈ ω0 + Δa s + Δb c,
+   with s = ∂ω/∂a and c = ∂ω/∂b from forward-mode derivatives of
+   :func:`wristjax.simulate` (one jvp each);
+2. (Δa, Δb, bias, drift) follow by linear least squares from
+   ω_rec - ω0 ≈ Δa s + Δb c + bias + drift t; steps 1-2 are repeated ``n_iter`` times
+   (a Gauss-Newton iteration on the linear parameters only);
+3. the frequency is the one, on a small grid around the refined spectral peak
+   (:func:`wristjax.recording.dominant_frequency`) ± one spectral resolution 1/T, whose
+   projected residual (after steps 1-2) is smallest, refined by the vertex of a parabola
+   through the best three (kept when its residual is smaller).
+
+The result is a ``drive0`` dict for :func:`wristjax.fit.fit` (``tremor_amplitude``,
+``tremor_frequency``, ``tremor_phase``, ``bias``, ``drift``), one value per recording.
+A prototype: one recording at a time (a Python loop over recordings and grid
+frequencies, one compiled program reused), not yet wired into ``fit``; the convergence
+study of issue 14 item 5 (19 of 20 seeded Fig. 3-type recordings to the noise floor)
+is not done here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+# Existing wristjax functionality used here (one place, for the package re-layout):
+from .inputs import Signal
+from .recording import Recording, dominant_frequency, recording_inputs
+from .simulate import simulate
+
+__all__ = ["linear_drive_start"]
+
+
+def _rate_and_tangents(params, recording: Recording, *, variant: str, dt: float):
+    """A jitted (f, a, b) -> (ω (N,), ∂ω/∂a (N,), ∂ω/∂b (N,)) at the recording's samples."""
+    t = np.asarray(recording.t - recording.t[0])
+    n = t.shape[0]
+    ts = 1.0 / recording.sampling_rate
+    se = int(round(ts / dt))
+    if se < 1 or abs(se * dt - ts) > 1e-9 * ts:
+        raise ValueError(f"dt = {dt} s must divide the sampling interval {ts} s of {recording.label}")
+    base = recording_inputs(params.n_muscles, recording.stim, t, pulses=recording.has_pulses)
+    duration = float(t[-1])
+
+    def rate(f, a, b):
+        dtp = jnp.result_type(float)
+        amp = jnp.stack([a, b]).reshape(2, 1).astype(dtp)
+        M_e = Signal(jnp.zeros((1,), dtp), amp, jnp.full((2, 1), f, dtp), jnp.array([[0.0], [math.pi / 2]], dtp),
+                     jnp.zeros((0, 1), dtp), jnp.zeros((), dtp), jnp.ones((), dtp))
+        tr = simulate(params, dataclasses.replace(base, M_e=M_e), duration=duration, dt=dt, variant=variant,
+                      save_every=se)
+        return tr.omega[:n]
+
+    @jax.jit
+    def fn(f, a, b):
+        w, s = jax.jvp(lambda a_: rate(f, a_, b), (a,), (jnp.ones_like(a),))
+        _, c = jax.jvp(lambda b_: rate(f, a, b_), (b,), (jnp.ones_like(b),))
+        return w, s, c
+
+    return fn, t
+
+
+def _project(w, s, c, t, y, a0, b0):
+    """Linear least squares y - w ≈ Δa s + Δb c + bias + drift t -> (a, b, bias, drift, mean sq. residual)."""
+    V = np.stack([s, c, np.ones_like(t), t], 1)
+    coef, *_ = np.linalg.lstsq(V, y - w, rcond=None)
+    r = y - w - V @ coef
+    return a0 + coef[0], b0 + coef[1], coef[2], coef[3], float(np.mean(r**2))
+
+
+def linear_drive_start(recordings, params0, *, variant: str = "full", dt: float = 2e-4, n_grid: int = 5,
+                       n_iter: int = 2, f_min: float = 1.0, f_max: float = 20.0) -> dict:
+    """Starting drive parameters for the sinusoid fit by variable projection (module docstring).
+
+    Args:
+        recordings: a :class:`~wristjax.recording.Recording` or a list of them.
+        params0: the fit's starting :class:`~wristjax.params.Params`.
+        variant: model variant ("full" or "simplified").
+        dt: integration step [s]; must divide each sampling interval.
+        n_grid: frequencies tried around the spectral peak (odd; 1 = the peak only).
+        n_iter: linearise-and-solve passes at each frequency (>= 1).
+        f_min, f_max: band of the spectral-peak search [Hz].
+
+    Returns:
+        dict with ``drive0`` (``{tremor_amplitude [N·m], tremor_frequency [Hz],
+        tremor_phase [rad], bias [rad/s], drift [rad/s²]}``, lists of one value per
+        recording, for ``fit(drive0=...)``), ``projected_ms`` (per recording: the
+        projected mean-square residual [(rad/s)²] at each grid frequency) and
+        ``frequencies`` (the grids [Hz]).
+    """
+    recs = [recordings] if isinstance(recordings, Recording) else list(recordings)
+    if not recs or not all(isinstance(r, Recording) for r in recs):
+        raise ValueError("recordings: give a Recording or a list of Recordings")
+    if not (isinstance(n_grid, int) and n_grid >= 1 and n_grid % 2 == 1):
+        raise ValueError(f"n_grid must be an odd int >= 1, got {n_grid!r}")
+    if not (isinstance(n_iter, int) and n_iter >= 1):
+        raise ValueError(f"n_iter must be an int >= 1, got {n_iter!r}")
+    out = {k: [] for k in ("tremor_amplitude", "tremor_frequency", "tremor_phase", "bias", "drift")}
+    grids, scores = [], []
+    for rec in recs:
+        fn, t = _rate_and_tangents(params0, rec, variant=variant, dt=dt)
+        y = np.asarray(rec.angular_rate, float)
+        f_pk = dominant_frequency(y, rec.sampling_rate, f_min, f_max)
+        half = (n_grid - 1) // 2
+        grid = f_pk + np.arange(-half, half + 1) / max(rec.duration, 1e-9) / max(half, 1)
+
+        def solve(f):
+            a = b = 0.0
+            for _ in range(n_iter):
+                w, s, c = (np.asarray(v) for v in fn(jnp.asarray(f), jnp.asarray(a), jnp.asarray(b)))
+                a, b, bias, drift, ms = _project(w, s, c, t, y, a, b)
+            return (f, a, b, bias, drift, ms)
+
+        sols = [solve(f) for f in grid]
+        ms_grid = [sl[-1] for sl in sols]
+        k = int(np.argmin(ms_grid))
+        best = sols[k]
+        if 0 < k < len(grid) - 1:  # parabolic vertex of the projected residual through the best three
+            m0, m1, m2 = ms_grid[k - 1: k + 2]
+            den = m0 - 2 * m1 + m2
+            if den > 0:
+                cand = solve(grid[k] + 0.5 * (m0 - m2) / den * (grid[1] - grid[0]))
+                best = cand if cand[-1] < best[-1] else best
+        f, a, b, bias, drift, _ = best
+        out["tremor_amplitude"].append(float(math.hypot(a, b)))
+        out["tremor_frequency"].append(float(f))
+        out["tremor_phase"].append(float(math.atan2(b, a)))
+        out["bias"].append(float(bias))
+        out["drift"].append(float(drift))
+        grids.append(grid.tolist())
+        scores.append(ms_grid)
+    return dict(drive0=out, projected_ms=scores, frequencies=grids)
