@@ -51,18 +51,18 @@ range.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import io as _io
 import math
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from .fes_events import Events, _check_event_range, events_to_stim, load_events
+from .imu_table import _check_finite, _numeric, _read_table, _split_unit, _unit_factor
+
 # Existing wristjax functionality used here (one place, for the package re-layout):
-from .recording import CHANNELS, FORMAT, Recording, _UNITS, _validate, bandpass
+from .recording import FORMAT, Recording, _validate, bandpass
 
 __all__ = [
     "TREMOR_BAND",
@@ -74,35 +74,14 @@ __all__ = [
     "tremor_axis",
     "events_to_stim",
 ]
+# Events, load_events and events_to_stim live in wristjax.fes_events (re-exported here).
 
 #: default tremor band [Hz] of the principal-axis estimate (and of :mod:`wristjax.episodes`)
 TREMOR_BAND = (3.0, 8.0)
-G0 = 9.80665  # standard gravity [m/s²]
 #: samples this close to either end [s] are left out of the band covariance: the FFT band-pass
 #: (:func:`wristjax.recording.bandpass`, 0.5 Hz ramps) smears the wrap-around step over ≈ 1/0.5 Hz
 EDGE_S = 2.0
 
-# unit tables: quantity kind -> {unit: factor to SI}; rate, time, amplitude, width, frequency
-# come from the recording format, acceleration is new here.
-_IMU_UNITS = {
-    "time": {"s": 1.0, "ms": 1e-3},
-    "rate": dict(_UNITS["rate"]),
-    "accel": {"m/s^2": 1.0, "g": G0},
-    "excitation": dict(_UNITS["excitation"]),
-    "amplitude": dict(_UNITS["amplitude"]),
-    "pulse_width": dict(_UNITS["pulse_width"]),
-    "frequency": dict(_UNITS["frequency"]),
-}
-# spellings of units in column names / arguments -> canonical unit
-_ALIASES = {
-    "s": "s", "sec": "s", "ms": "ms",
-    "deg/s": "deg/s", "deg_s": "deg/s", "dps": "deg/s", "°/s": "deg/s",
-    "rad/s": "rad/s", "rad_s": "rad/s", "rps": "rad/s",
-    "g": "g", "m/s^2": "m/s^2", "m/s2": "m/s^2", "m_s2": "m/s^2", "mps2": "m/s^2", "m/s²": "m/s^2",
-    "m_s_2": "m/s^2",
-    "1": "1", "-": "1", "a": "A", "ma": "mA", "us": "us", "µs": "us", "hz": "Hz",
-}
-_SUFFIXES = ("deg_s", "rad_s", "dps", "rps", "m_s_2", "m_s2", "mps2", "ms", "s", "g", "hz", "ma", "us", "a")
 _GYRO_PREFIX = ("gyroscope", "gyro", "gyr", "angular_rate", "omega")
 _ACC_PREFIX = ("accelerometer", "accel", "acc")
 _TIME_NAMES = ("time", "t", "timestamp")
@@ -130,26 +109,6 @@ class AxisInfo:
     tremor_band: tuple
     tremor_power_fraction: float
     spans: tuple | None = None
-
-
-@dataclass(frozen=True)
-class Events:
-    """FES event table in SI units (each row: from ``time`` on, channel holds these values).
-
-    Attributes:
-        time: [s], shape (E,), sorted.
-        channel: 0 = flexor, 1 = extensor, (E,) int.
-        kind: ``"excitation"`` or ``"pulses"``.
-        values: per column, (E,): ``excitation`` [1], or ``amplitude`` [A],
-            ``pulse_width`` [s], ``frequency`` [Hz].
-        source: file name ("" in memory).
-    """
-
-    time: np.ndarray
-    channel: np.ndarray
-    kind: str
-    values: dict
-    source: str = ""
 
 
 @dataclass(frozen=True)
@@ -220,112 +179,6 @@ class ImuRecording:
         return _validate(self.source or "imu", cols, meta)
 
 
-# --------------------------------------------------------------------------------------
-# CSV reading
-# --------------------------------------------------------------------------------------
-def _read_table(p: Path):
-    """Comment block (``key: value`` pairs), header and numeric rows, with file line numbers.
-
-    Non-numeric cells raise naming the line and column, except in ``text_columns``
-    (returned as strings).  Empty cells / nan / na become NaN.
-    """
-    if not p.exists():
-        raise ValueError(f"{p}: file not found")
-    meta, header, rows, lines = {}, None, [], []
-    with open(p, newline="") as fh:
-        for lineno, line in enumerate(fh, start=1):
-            s = line.strip()
-            if not s:
-                continue
-            if s.startswith("#"):
-                for part in s.lstrip("#").split(";"):
-                    if ":" in part and header is None:
-                        k, v = part.split(":", 1)
-                        meta[k.strip()] = v.strip()
-                continue
-            cells = [c.strip() for c in next(csv.reader(_io.StringIO(s)))]
-            if header is None:
-                if len(set(cells)) != len(cells):
-                    dup = sorted({c for c in cells if cells.count(c) > 1})
-                    raise ValueError(f"{p}: line {lineno}: repeated column name(s) {dup} in the header")
-                header = cells
-                continue
-            if len(cells) != len(header):
-                raise ValueError(f"{p}: line {lineno}: malformed row: {len(cells)} values but the header has "
-                                 f"{len(header)} columns")
-            rows.append(cells)
-            lines.append(lineno)
-    if header is None:
-        raise ValueError(f"{p}: no column header line (expected e.g. 'time_s,gyro_x_deg_s,...')")
-    if not rows:
-        raise ValueError(f"{p}: no data rows after the header")
-    return meta, header, rows, lines
-
-
-def _numeric(p, header, rows, lines, col):
-    j = header.index(col)
-    out = np.empty(len(rows))
-    for i, r in enumerate(rows):
-        x = r[j]
-        if x == "" or x.lower() in ("nan", "na", "null"):
-            out[i] = np.nan
-            continue
-        try:
-            out[i] = float(x)
-        except ValueError:
-            raise ValueError(f"{p}: line {lines[i]}: column '{col}' holds {x!r}, not a number") from None
-    return out
-
-
-def _split_unit(name: str):
-    """Column name -> (base name, canonical unit or None, unit as written or None)."""
-    m = re.match(r"^(.*?)\s*[\[(]\s*([^\])]+?)\s*[\])]$", name)
-    if m:
-        raw = m.group(2)
-        return m.group(1).strip().lower(), _ALIASES.get(raw.lower(), _ALIASES.get(raw)), raw
-    low = name.lower()
-    for suf in _SUFFIXES:
-        if low.endswith("_" + suf) and len(low) > len(suf) + 1:
-            return low[: -len(suf) - 1], _ALIASES[suf], suf
-    return low, None, None
-
-
-def _role(base: str):
-    """(role, axis label) of a column base name: role in {'time', 'gyro', 'accel', None}."""
-    if base in _TIME_NAMES:
-        return "time", ""
-    for kind, prefixes in (("gyro", _GYRO_PREFIX), ("accel", _ACC_PREFIX)):
-        for pre in prefixes:
-            if base.startswith(pre):
-                return kind, base[len(pre):].strip("_ ") or base
-    return None, ""
-
-
-def _unit_factor(src, col, kind, unit, raw=None):
-    allowed = ", ".join(_IMU_UNITS[kind])
-    if unit is None:
-        if raw is not None:
-            raise ValueError(f"{src}: unknown unit {raw!r} in column '{col}' (allowed: {allowed})")
-        raise ValueError(f"{src}: no unit for column '{col}': give units={{'{col}': ...}} ({allowed}) or put the "
-                         f"unit in its name (e.g. '{col}_deg_s')")
-    canon = _ALIASES.get(str(unit).lower(), _ALIASES.get(str(unit), str(unit)))
-    if canon not in _IMU_UNITS[kind]:
-        raise ValueError(f"{src}: unknown unit {unit!r} for column '{col}' (allowed: {allowed})")
-    return _IMU_UNITS[kind][canon], canon
-
-
-def _check_finite(src, col, a, lines):
-    bad = ~np.isfinite(a)
-    if bad.any():
-        i0 = int(np.argmax(bad))
-        i1 = i0
-        while i1 + 1 < a.shape[0] and bad[i1 + 1]:
-            i1 += 1
-        span = "" if i1 == i0 else f" to line {lines[i1]}"
-        raise ValueError(f"{src}: line {lines[i0]}{span}: NaN/missing value in column '{col}' "
-                         f"({int(bad.sum())} missing in all); fill or cut the gap first")
-
-
 def _check_time(src, col, t, lines, sampling_rate, meta, tol):
     """Strictly increasing, uniform time; returns the sampling rate [Hz]."""
     if t.shape[0] < 2:
@@ -357,6 +210,17 @@ def _check_time(src, col, t, lines, sampling_rate, meta, tol):
                          f"(step {d[i - 1]:.6g} s, expected {ts:.6g} s; tolerance {tol:g} of a step); resample "
                          f"or cut the gap first")
     return fs
+
+
+def _role(base: str):
+    """(role, axis label) of a column base name: role in {'time', 'gyro', 'accel', None}."""
+    if base in _TIME_NAMES:
+        return "time", ""
+    for kind, prefixes in (("gyro", _GYRO_PREFIX), ("accel", _ACC_PREFIX)):
+        for pre in prefixes:
+            if base.startswith(pre):
+                return kind, base[len(pre):].strip("_ ") or base
+    return None, ""
 
 
 def _pick_columns(src, header, time_column, gyro_columns, accel_columns):
@@ -548,120 +412,3 @@ def tremor_axis(gyro, fs: float, axis="pca", *, axes=None, tremor_band=TREMOR_BA
                     tremor_power_fraction=frac, spans=None if spans is None else tuple(map(tuple, spans)))
 
 
-# --------------------------------------------------------------------------------------
-# FES event tables
-# --------------------------------------------------------------------------------------
-_EVENT_KIND = {"excitation": "excitation", "amplitude": "amplitude", "pulse_width": "pulse_width",
-               "frequency": "frequency"}
-
-
-def _check_event_range(ev: Events, t_range, src, lines):
-    lo, hi = t_range
-    bad = (ev.time < lo - 1e-9) | (ev.time > hi + 1e-9)
-    if bad.any():
-        i = int(np.argmax(bad))
-        where = f"line {lines[i]}" if lines is not None else f"event {i}"
-        raise ValueError(f"{src}: {where}: event time {ev.time[i]:g} s is outside the recording's time range "
-                         f"[{lo:g}, {hi:g}] s")
-
-
-def load_events(path, *, t_range=None, units: dict | None = None) -> Events:
-    """Read an FES event table (see the module docstring).
-
-    Args:
-        path: CSV with ``time_s``, ``channel`` and either ``excitation`` or
-            ``amplitude_<unit>``, ``pulse_width_<unit>``, ``frequency_hz``.
-        t_range: (t_first, t_last) [s] of the recording; events outside raise.
-        units: ``{column: unit}`` for columns without a unit in their name.
-
-    Returns:
-        :class:`Events` (SI), sorted by time.
-    """
-    p = Path(path)
-    src = str(p)
-    meta, header, rows, lines = _read_table(p)
-    units = dict(units or {})
-    cols = {}
-    for c in header:
-        base, unit, raw = _split_unit(c)
-        if c in units:
-            unit, raw = units[c], None
-        if base in ("time", "t"):
-            cols["time"] = (c, unit or "s", raw)
-        elif base == "channel":
-            cols["channel"] = (c, None, None)
-        elif base in _EVENT_KIND:
-            cols[base] = (c, unit or ("1" if base == "excitation" else None), raw)
-        else:
-            raise ValueError(f"{src}: unknown event column '{c}' (expected time_s, channel, excitation or "
-                             f"amplitude_<unit>, pulse_width_<unit>, frequency_hz)")
-    for req in ("time", "channel"):
-        if req not in cols:
-            raise ValueError(f"{src}: missing column '{req}' in the event table (columns: {header})")
-    pulse = [k for k in ("amplitude", "pulse_width", "frequency") if k in cols]
-    if "excitation" in cols and pulse:
-        raise ValueError(f"{src}: give either 'excitation' or the pulse columns, not both")
-    if pulse and len(pulse) != 3:
-        raise ValueError(f"{src}: pulse columns come in threes (amplitude, pulse_width, frequency); have {pulse}")
-    if not pulse and "excitation" not in cols:
-        raise ValueError(f"{src}: the event table needs 'excitation' or amplitude/pulse_width/frequency columns")
-    kind = "pulses" if pulse else "excitation"
-    c, u, raw = cols["time"]
-    f, _ = _unit_factor(src, c, "time", u, raw)
-    time = _numeric(p, header, rows, lines, c) * f
-    _check_finite(src, c, time, lines)
-    jc = header.index(cols["channel"][0])
-    ch = np.empty(len(rows), int)
-    for i, r in enumerate(rows):
-        v = r[jc].strip().lower()
-        if v in ("flexor", "0"):
-            ch[i] = 0
-        elif v in ("extensor", "1"):
-            ch[i] = 1
-        else:
-            raise ValueError(f"{src}: line {lines[i]}: column '{cols['channel'][0]}' holds {r[jc]!r}; channels "
-                             f"are 'flexor'/0 or 'extensor'/1")
-    values = {}
-    for k in ("excitation",) if kind == "excitation" else ("amplitude", "pulse_width", "frequency"):
-        c, u, raw = cols[k]
-        f, _ = _unit_factor(src, c, k, u, raw)
-        v = _numeric(p, header, rows, lines, c)
-        _check_finite(src, c, v, lines)
-        v = v * f
-        bad = (v < 0) | ((v > 1) if k == "excitation" else False)
-        if np.any(bad):
-            i = int(np.argmax(bad))
-            rng = "[0, 1]" if k == "excitation" else ">= 0"
-            raise ValueError(f"{src}: line {lines[i]}: column '{c}' must be {rng}, got {v[i] / f:g}")
-        values[k] = v
-    order = np.argsort(time, kind="stable")
-    ev = Events(time=time[order], channel=ch[order], kind=kind, values={k: v[order] for k, v in values.items()},
-                source=src)
-    if t_range is not None:
-        _check_event_range(Events(time, ch, kind, values, src), t_range, src, lines)
-    return ev
-
-
-def events_to_stim(events: Events, t) -> dict:
-    """Zero-order-hold stimulation columns of the recording format from an event table.
-
-    Args:
-        events: :class:`Events`.
-        t: sample times [s], (N,).
-
-    Returns:
-        dict ``{excitation_<ch>}`` or ``{amplitude_<ch>, pulse_width_<ch>, frequency_<ch>}``
-        for the channels with events, each (N,) in SI (0 before the channel's first event).
-    """
-    t = np.asarray(t, float)
-    out = {}
-    for c, name in enumerate(CHANNELS):
-        sel = events.channel == c
-        if not sel.any():
-            continue
-        te = events.time[sel]
-        idx = np.searchsorted(te, t + 1e-9, side="right") - 1
-        for k, v in events.values.items():
-            ve = v[sel]
-            out[f"{k}_{name}"] = np.where(idx >= 0, ve[np.clip(idx, 0, None)], 0.0)
-    return out

@@ -9,7 +9,7 @@ given f and the starting muscle/joint parameters,
    with s = ∂ω/∂a and c = ∂ω/∂b from forward-mode derivatives of
    :func:`wristjax.simulate` (one jvp each);
 2. (Δa, Δb, bias, drift) follow by linear least squares from
-   ω_rec - ω0 ≈ Δa s + Δb c + bias + drift t; steps 1-2 are repeated ``n_iter`` times
+   ω_rec - ω0 ≈ Δa s + Δb c + bias (+ drift t with ``fit_drift``); steps 1-2 are repeated ``n_iter`` times
    (a Gauss-Newton iteration on the linear parameters only);
 3. the frequency is the one, on a small grid around the refined spectral peak
    (:func:`wristjax.recording.dominant_frequency`) ± one spectral resolution 1/T, whose
@@ -70,16 +70,26 @@ def _rate_and_tangents(params, recording: Recording, *, variant: str, dt: float)
     return fn, t
 
 
-def _project(w, s, c, t, y, a0, b0):
-    """Linear least squares y - w ≈ Δa s + Δb c + bias + drift t -> (a, b, bias, drift, mean sq. residual)."""
-    V = np.stack([s, c, np.ones_like(t), t], 1)
+def _project(w, s, c, t, y, a0, b0, fit_drift):
+    """Linear least squares y - w ≈ Δa s + Δb c + bias [+ drift t] -> (a, b, bias, drift, mean sq. residual)."""
+    cols = [s, c, np.ones_like(t)] + ([t] if fit_drift else [])
+    V = np.stack(cols, 1)
     coef, *_ = np.linalg.lstsq(V, y - w, rcond=None)
     r = y - w - V @ coef
-    return a0 + coef[0], b0 + coef[1], coef[2], coef[3], float(np.mean(r**2))
+    return a0 + coef[0], b0 + coef[1], coef[2], coef[3] if fit_drift else 0.0, float(np.mean(r**2))
+
+
+def _solve(fn, t, y, f, n_iter, fit_drift):
+    """``n_iter`` linearise-and-project passes at frequency f -> (f, a, b, bias, drift, ms)."""
+    a = b = 0.0
+    for _ in range(n_iter):
+        w, s, c = (np.asarray(v) for v in fn(jnp.asarray(f), jnp.asarray(a), jnp.asarray(b)))
+        a, b, bias, drift, ms = _project(w, s, c, t, y, a, b, fit_drift)
+    return (f, a, b, bias, drift, ms)
 
 
 def linear_drive_start(recordings, params0, *, variant: str = "full", dt: float = 2e-4, n_grid: int = 5,
-                       n_iter: int = 2, f_min: float = 1.0, f_max: float = 20.0) -> dict:
+                       n_iter: int = 2, f_min: float = 1.0, f_max: float = 20.0, fit_drift: bool = False) -> dict:
     """Starting drive parameters for the sinusoid fit by variable projection (module docstring).
 
     Args:
@@ -90,6 +100,8 @@ def linear_drive_start(recordings, params0, *, variant: str = "full", dt: float 
         n_grid: frequencies tried around the spectral peak (odd; 1 = the peak only).
         n_iter: linearise-and-solve passes at each frequency (>= 1).
         f_min, f_max: band of the spectral-peak search [Hz].
+        fit_drift: include a linear bias drift in the projection (only when the fit
+            frees ``drift`` too; otherwise the fit would hold a wrong drift fixed).
 
     Returns:
         dict with ``drive0`` (``{tremor_amplitude [N·m], tremor_frequency [Hz],
@@ -113,15 +125,7 @@ def linear_drive_start(recordings, params0, *, variant: str = "full", dt: float 
         f_pk = dominant_frequency(y, rec.sampling_rate, f_min, f_max)
         half = (n_grid - 1) // 2
         grid = f_pk + np.arange(-half, half + 1) / max(rec.duration, 1e-9) / max(half, 1)
-
-        def solve(f):
-            a = b = 0.0
-            for _ in range(n_iter):
-                w, s, c = (np.asarray(v) for v in fn(jnp.asarray(f), jnp.asarray(a), jnp.asarray(b)))
-                a, b, bias, drift, ms = _project(w, s, c, t, y, a, b)
-            return (f, a, b, bias, drift, ms)
-
-        sols = [solve(f) for f in grid]
+        sols = [_solve(fn, t, y, f, n_iter, fit_drift) for f in grid]
         ms_grid = [sl[-1] for sl in sols]
         k = int(np.argmin(ms_grid))
         best = sols[k]
@@ -129,7 +133,8 @@ def linear_drive_start(recordings, params0, *, variant: str = "full", dt: float 
             m0, m1, m2 = ms_grid[k - 1: k + 2]
             den = m0 - 2 * m1 + m2
             if den > 0:
-                cand = solve(grid[k] + 0.5 * (m0 - m2) / den * (grid[1] - grid[0]))
+                cand = _solve(fn, t, y, grid[k] + 0.5 * (m0 - m2) / den * (grid[1] - grid[0]), n_iter,
+                              fit_drift)
                 best = cand if cand[-1] < best[-1] else best
         f, a, b, bias, drift, _ = best
         out["tremor_amplitude"].append(float(math.hypot(a, b)))
