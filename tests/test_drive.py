@@ -27,7 +27,7 @@ from wristjax.drive import (  # noqa: E402
     stationary_covariance,
 )
 from wristjax.episodes import welch_psd  # noqa: E402
-from wristjax.recording import sinusoid_protocol, synthetic_recording  # noqa: E402
+from wristjax.recording import dominant_frequency, sinusoid_protocol, synthetic_recording  # noqa: E402
 
 D = TremorDrive(f0=5.5, half_width=0.3, rms=0.12)
 DT = 0.01
@@ -172,3 +172,16 @@ def test_drive_signal_feeds_make_inputs_and_synthetic_recording():
     assert "rms=0.12" in driven.metadata["tremor_drive"]
     again = synthetic_recording(p, proto, key, tremor_drive=D, **kw)
     np.testing.assert_array_equal(again.angular_rate, driven.angular_rate)
+
+
+def test_welch_dominant_frequency_is_the_consistent_peak_estimate(realisations):
+    """recording.dominant_frequency(segment=...) averages segment spectra: on narrow-band random tremor
+    its peak scatters far less than the largest bin of one long periodogram."""
+    x = realisations[:32, :6000]  # 60 s each
+    plain = np.array([dominant_frequency(v, 1 / DT, 3.0, 8.0) for v in x])
+    welch = np.array([dominant_frequency(v, 1 / DT, 3.0, 8.0, segment=8.0) for v in x])
+    rms_plain = np.sqrt(np.mean((plain - D.f0) ** 2))
+    rms_welch = np.sqrt(np.mean((welch - D.f0) ** 2))
+    assert rms_welch < 0.7 * rms_plain, (rms_welch, rms_plain)
+    # one segment = the plain estimate
+    assert dominant_frequency(x[0], 1 / DT, 3.0, 8.0, segment=60.0) == pytest.approx(plain[0], abs=1e-12)

@@ -13,8 +13,9 @@ given f and the starting muscle/joint parameters,
    (a Gauss-Newton iteration on the linear parameters only);
 3. the frequency is the one, on a small grid around the refined spectral peak
    (:func:`wristjax.recording.dominant_frequency`) ± one spectral resolution 1/T, whose
-   projected residual (after steps 1-2) is smallest, refined by the vertex of a parabola
-   through the best three (kept when its residual is smaller).
+   projected residual (after steps 1-2) is smallest, then refined ``n_refine`` times by
+   the vertex of a parabola through (f - h, f, f + h) with h shrinking fourfold each
+   time (a vertex is kept only when its residual is smaller).
 
 The result is a ``drive0`` dict for :func:`wristjax.fit.fit` (``tremor_amplitude``,
 ``tremor_frequency``, ``tremor_phase``, ``bias``, ``drift``), one value per recording.
@@ -89,7 +90,8 @@ def _solve(fn, t, y, f, n_iter, fit_drift):
 
 
 def linear_drive_start(recordings, params0, *, variant: str = "full", dt: float = 2e-4, n_grid: int = 5,
-                       n_iter: int = 2, f_min: float = 1.0, f_max: float = 20.0, fit_drift: bool = False) -> dict:
+                       n_iter: int = 2, n_refine: int = 3, f_min: float = 1.0, f_max: float = 20.0,
+                       fit_drift: bool = False) -> dict:
     """Starting drive parameters for the sinusoid fit by variable projection (module docstring).
 
     Args:
@@ -99,6 +101,8 @@ def linear_drive_start(recordings, params0, *, variant: str = "full", dt: float 
         dt: integration step [s]; must divide each sampling interval.
         n_grid: frequencies tried around the spectral peak (odd; 1 = the peak only).
         n_iter: linearise-and-solve passes at each frequency (>= 1).
+        n_refine: rounds of parabolic refinement of the frequency after the grid, each
+            with the step a quarter of the previous one (first: the grid step).
         f_min, f_max: band of the spectral-peak search [Hz].
         fit_drift: include a linear bias drift in the projection (only when the fit
             frees ``drift`` too; otherwise the fit would hold a wrong drift fixed).
@@ -129,13 +133,20 @@ def linear_drive_start(recordings, params0, *, variant: str = "full", dt: float 
         ms_grid = [sl[-1] for sl in sols]
         k = int(np.argmin(ms_grid))
         best = sols[k]
-        if 0 < k < len(grid) - 1:  # parabolic vertex of the projected residual through the best three
-            m0, m1, m2 = ms_grid[k - 1: k + 2]
+        h = grid[1] - grid[0] if len(grid) > 1 else 0.5 / max(rec.duration, 1e-9)
+        lo_s, hi_s = (sols[k - 1], sols[k + 1]) if 0 < k < len(grid) - 1 else (None, None)
+        for _ in range(n_refine):  # parabola through (f - h, f, f + h) about the best so far, then h / 4
+            fc = best[0]
+            if lo_s is None:
+                lo_s, hi_s = (_solve(fn, t, y, fc + d, n_iter, fit_drift) for d in (-h, h))
+            m0, m1, m2 = lo_s[-1], best[-1], hi_s[-1]
+            cands = [best, lo_s, hi_s]
             den = m0 - 2 * m1 + m2
             if den > 0:
-                cand = _solve(fn, t, y, grid[k] + 0.5 * (m0 - m2) / den * (grid[1] - grid[0]), n_iter,
-                              fit_drift)
-                best = cand if cand[-1] < best[-1] else best
+                off = float(np.clip(0.5 * (m0 - m2) / den, -1.0, 1.0))
+                cands.append(_solve(fn, t, y, fc + off * h, n_iter, fit_drift))
+            best = min(cands, key=lambda sl: sl[-1])
+            h, lo_s, hi_s = h / 4, None, None
         f, a, b, bias, drift, _ = best
         out["tremor_amplitude"].append(float(math.hypot(a, b)))
         out["tremor_frequency"].append(float(f))
