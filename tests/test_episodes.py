@@ -13,6 +13,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
+from wristjax.drive import TremorDrive, sample_drive  # noqa: E402
 from wristjax.episodes import (  # noqa: E402
     detect_episodes,
     frame_spectra,
@@ -63,6 +64,8 @@ def test_detector_finds_the_tremor_spans_and_their_spectra():
         # a pure tone: the half-power width is the Hann kernel's own (resolution-limited)
         assert e.bandwidth_hz == pytest.approx(e.resolution_hz, rel=0.15)
         assert e.f_lo_hz < 5.5 < e.f_hi_hz and e.median_frame_peak_hz == pytest.approx(5.5, abs=0.05)
+        # a pure tone is no resonance: at most the Hann kernel's width (a fit may also fail: NaN)
+        assert not (e.fit_half_width_hz > e.resolution_hz)
     d = res.distribution
     assert d["n"] > 20 and d["median_hz"] == pytest.approx(5.5, abs=0.05) and d["std_hz"] < 0.1
     assert sum(d["histogram"]["counts"]) == d["n"]
@@ -138,3 +141,18 @@ def test_real_trace_tremor_where_its_readme_says():
     for e in late:
         assert 0.5 <= e.mean_ratio <= 1.0 and math.radians(0.5) < e.rms_rad_s < math.radians(5.0)
     assert 3.0 <= res.distribution["median_hz"] <= 8.0
+
+
+def test_narrow_band_random_tremor_gives_its_resonance():
+    """Rate = one 120 s realisation of the narrow-band drive process (f0 5.5 Hz, half-width 0.3 Hz):
+    one episode; its resonator fit within the scatter of one realisation (≈ 10 % on the width, plus
+    the 8 s Hann kernel's broadening, ≈ +8 %) and the Welch peak near f0."""
+    x = np.asarray(sample_drive(jax.random.PRNGKey(11), TremorDrive(5.5, 0.3, 0.03), 12000, 0.01))
+    t = np.arange(x.size) / FS
+    res = detect_episodes(t, x)
+    assert len(res.episodes) == 1
+    e = res.episodes[0]
+    assert e.duration_s > 110
+    assert e.fit_f0_hz == pytest.approx(5.5, abs=0.1) and e.fit_half_width_hz == pytest.approx(0.3, rel=0.3)
+    assert e.peak_frequency_hz == pytest.approx(5.5, abs=0.25)
+    assert e.rms_rad_s == pytest.approx(0.03, rel=0.15)

@@ -46,6 +46,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 # Existing wristjax functionality used here (one place, for the package re-layout):
+from .drive import TremorDrive, fit_resonator_psd
 from .recording import _xp, bandpass, dominant_frequency
 
 __all__ = [
@@ -169,6 +170,12 @@ class Episode:
         mean_ratio: mean band-power ratio of the episode's frames.
         median_frame_peak_hz: median of the episode's frame peaks [Hz] (each frame
             counts once; ``peak_frequency_hz`` weights frames by their power).
+        fit_f0_hz, fit_half_width_hz: resonator-shape fit of the episode's Welch PSD
+            (:func:`wristjax.drive.fit_resonator_psd`) over [f_lo - bandwidth,
+            f_hi + bandwidth]: the f0 and half-width of the narrow-band process of
+            :mod:`wristjax.drive` closest to the rate's spectral peak (NaN if the peak is
+            not resonance-shaped).  Of the *rate*: the drive moment's own spectrum
+            differs by the wrist's frequency response.
     """
 
     t_start_s: float
@@ -181,6 +188,8 @@ class Episode:
     rms_rad_s: float
     mean_ratio: float
     median_frame_peak_hz: float
+    fit_f0_hz: float
+    fit_half_width_hz: float
 
     @property
     def duration_s(self) -> float:
@@ -275,6 +284,12 @@ def detect_episodes(t, rate, **settings) -> TremorEpisodes:
         fk, P_e = welch_psd(xs, fs, seg)
         _, f_lo, f_hi = half_power_band(fk, P_e, lo, hi)
         seg_e = min(seg, xs.size / fs)
+        bw = f_hi - f_lo if np.isfinite(f_hi - f_lo) else 1.0
+        try:
+            fit = fit_resonator_psd(fk, P_e, (max(f_lo - bw, rlo) if np.isfinite(f_lo) else lo,
+                                              min(f_hi + bw, rhi) if np.isfinite(f_hi) else hi))
+        except ValueError:  # too few bins in a short episode
+            fit = TremorDrive(float("nan"), float("nan"), float("nan"))
         inside = trem & (t_start >= a - 1e-9) & (t_end <= b + 1e-9)
         for i in np.where(inside)[0]:
             i0 = int(round(t_off[i] * fs))
@@ -284,7 +299,8 @@ def detect_episodes(t, rate, **settings) -> TremorEpisodes:
             peak_frequency_hz=dominant_frequency(xs, fs, fmin=lo, fmax=hi, segment=seg),
             f_lo_hz=f_lo, f_hi_hz=f_hi, bandwidth_hz=f_hi - f_lo, resolution_hz=1.44 / seg_e,
             rms_rad_s=float(np.sqrt(np.mean(xb[sel] ** 2))), mean_ratio=float(ratio[inside].mean()),
-            median_frame_peak_hz=float(np.median(peaks[inside]))))
+            median_frame_peak_hz=float(np.median(peaks[inside])),
+            fit_f0_hz=fit.f0, fit_half_width_hz=fit.half_width))
     frames = dict(t=t_start + 0.5 * (W - 1) / fs, ratio=ratio, rms=frms, tremor=trem, peak_hz=peaks)
     return TremorEpisodes(episodes=tuple(episodes), frames=frames,
                           spectrogram=dict(t=frames["t"], f=f, psd=P),
