@@ -97,6 +97,16 @@ def test_units_by_argument_brackets_accelerometer_and_one_axis(tmp_path):
     assert r.fs == pytest.approx(100.0) and r.gyro_axes == ("wx", "wy", "wz")
     np.testing.assert_allclose(r.gyro, g * DEG, rtol=1e-5)
     np.testing.assert_allclose(r.accel[:, 2], 9.80665)
+    p3 = write_trace(tmp_path / "d.csv", t, g * DEG, extra=acc * 9.80665, comments=(),
+                     header=("t_ms", "gyr_x_rad_s", "gyr_y_rad_s", "gyr_z_rad_s", "acc_x_m_s2", "acc_y_m_s2",
+                             "acc_z_m_s2"))
+    lines = p3.read_text().splitlines()
+    p3.write_text("\n".join([lines[0]] + [",".join([f"{float(r.split(',')[0]) * 1e3:.1f}"] + r.split(",")[1:])
+                                          for r in lines[1:]]) + "\n")
+    r3 = load_imu(p3)  # every unit from the names: ms, rad/s, m/s^2
+    assert r3.fs == pytest.approx(100.0) and r3.accel_axes == ("x", "y", "z") and r3.gyro_axes == ("x", "y", "z")
+    np.testing.assert_allclose(r3.accel[:, 2], 9.80665, rtol=1e-5)
+    np.testing.assert_allclose(r3.gyro, g * DEG, rtol=1e-5)
     p2 = write_trace(tmp_path / "c.csv", t, g[:, :1], header=("time [s]", "gyro [deg/s]"), comments=())
     r2 = load_imu(p2)
     assert r2.axis.method == "named" and r2.axis.tremor_power_fraction == pytest.approx(1.0)
