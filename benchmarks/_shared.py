@@ -10,6 +10,6 @@ def map_fn(n: int, variant: str = "full"):
     """``jax.jit(lambda params: equilibrium_map(params, n, variant=variant))`` (memoised)."""
     import jax
 
-    from wristjax.equilibrium import equilibrium_map
+    from wristjax.statics import equilibrium_map
 
     return jax.jit(lambda p: equilibrium_map(p, n, variant=variant))

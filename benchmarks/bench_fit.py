@@ -30,7 +30,7 @@ FREE = ["J", "b_p", "F0", "tremor_amplitude", "bias"]
 def _recording(params, duration, variant, seed=0):
     import jax
 
-    from wristjax.recording import sinusoid_protocol, synthetic_recording
+    from wristjax.data import sinusoid_protocol, synthetic_recording
 
     proto = sinusoid_protocol(duration=duration, tremor_amplitude=0.1, tremor_frequency=5.3,
                               steps=((0.0, 0.05, 0.05), (duration / 2, 0.3, 0.3)))
@@ -48,7 +48,7 @@ def gradient_cost(variant: str, duration: float, reverse: bool = True) -> dict:
 
     import wristjax as wj
     from benchmarks._timing import time_jax
-    from wristjax.fit import make_problem
+    from wristjax.inference import make_problem
 
     truth = wj.default_params().replace(J=0.0035, b_p=0.03)
     rec = _recording(truth, duration, variant)
@@ -89,7 +89,7 @@ def fit_vs_scipy(variant: str, duration: float) -> dict:
     from scipy.optimize import least_squares
 
     import wristjax as wj
-    from wristjax.fit import fit, make_problem
+    from wristjax.inference import fit, make_problem
 
     truth = wj.default_params().replace(J=0.0035, b_p=0.03)
     rec = _recording(truth, duration, variant, seed=1)
@@ -144,8 +144,8 @@ def recovery_table(cases=("sinusoid_simplified.csv", "sinusoid_full.npz", "fig3_
     import jax
 
     import wristjax as wj
-    from wristjax.fit import fit
-    from wristjax.recording import load_recording, sensor_noise
+    from wristjax.inference import fit
+    from wristjax.data import load_recording, sensor_noise
 
     data = Path(__file__).resolve().parents[1] / "tests" / "data"
     truth_all = json.loads((data / "truth.json").read_text())

@@ -28,7 +28,7 @@ def run(quick: bool = True) -> dict:
 
     # ---- zero-torque curve ----
     try:
-        from wristjax import equilibrium as E
+        from wristjax import statics as E
 
         zt = getattr(E, "zero_torque_curve", None)
         if zt is not None:

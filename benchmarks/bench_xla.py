@@ -213,7 +213,7 @@ def run(quick: bool = True) -> dict:
 
     from wristjax.simulate import delay_steps
 
-    from wristjax.equilibrium import equilibrium_map
+    from wristjax.statics import equilibrium_map
 
     from ._shared import map_fn
     from ._timing import time_jax

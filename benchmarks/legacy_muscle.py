@@ -19,7 +19,7 @@ import contextlib
 import jax
 import jax.numpy as jnp
 
-from wristjax.curves import (
+from wristjax.physics.curves import (
     force_length,
     force_velocity,
     force_velocity_inverse,
@@ -27,9 +27,9 @@ from wristjax.curves import (
     tendon_force,
     tendon_force_inverse,
 )
-from wristjax.geometry import moment_arm
-from wristjax.muscle import rigid_fibre_length, spindle_static_strain, tendon_strain
-from wristjax.muscle import steady_state as _current_steady_state
+from wristjax.physics.geometry import moment_arm
+from wristjax.physics.muscle import rigid_fibre_length, spindle_static_strain, tendon_strain
+from wristjax.physics.muscle import steady_state as _current_steady_state
 from wristjax.solvers import root_scalar
 
 _V_ITERS = 8
@@ -120,7 +120,7 @@ def steady_state(theta, e_a, u_h, mp, variant: str = "full", guess=None):  # gue
 def patched():
     """Run wristjax with the old velocity solve and the old nested steady state inside the block."""
     import wristjax.model as model
-    import wristjax.muscle as muscle
+    import wristjax.physics.muscle as muscle
 
     saved = (muscle._solve_velocity, muscle.steady_state, model.steady_state)
     jax.clear_caches()

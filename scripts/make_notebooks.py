@@ -143,7 +143,7 @@ the zero-torque curve C0 (the co-activations that hold the wrist at θ = 0)? Why
 a *concave* function of the co-contraction level?"""),
     code(SETUP),
     code('''\
-from wristjax import equilibrium as weq
+from wristjax import statics as weq
 from wristjax import sensitivity as ws
 # quick mode (the default test run) swaps in the simplified model to keep compilation short
 VARIANT = "simplified" if QUICK else "full"

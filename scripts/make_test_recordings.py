@@ -34,7 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import wristjax as wj  # noqa: E402
-from wristjax.recording import fig3_protocol, sinusoid_protocol, synthetic_recording  # noqa: E402
+from wristjax.data import fig3_protocol, sinusoid_protocol, synthetic_recording  # noqa: E402
 
 OUT = ROOT / "tests" / "data"
 NOISE = dict(noise_std=0.02, bias=0.01, bias_walk=0.002)

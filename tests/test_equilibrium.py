@@ -12,8 +12,8 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import wristjax as wj  # noqa: E402
-from wristjax.equilibrium import AT_EXTENSION_LIMIT, AT_FLEXION_LIMIT, CONVERGED, FAILED  # noqa: E402
-from wristjax.geometry import moment_arm_slope  # noqa: E402
+from wristjax.statics import AT_EXTENSION_LIMIT, AT_FLEXION_LIMIT, CONVERGED, FAILED  # noqa: E402
+from wristjax.physics.geometry import moment_arm_slope  # noqa: E402
 from wristjax.model import channel_to_muscles, net_moment_static  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))

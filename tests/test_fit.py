@@ -24,8 +24,8 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import wristjax as wj  # noqa: E402
-from wristjax.fit import IdentifiabilityWarning, fit, make_problem, parse_free, save_fit  # noqa: E402
-from wristjax.recording import load_recording, sensor_noise, sinusoid_protocol, synthetic_recording  # noqa: E402
+from wristjax.inference import IdentifiabilityWarning, fit, make_problem, parse_free, save_fit  # noqa: E402
+from wristjax.data import load_recording, sensor_noise, sinusoid_protocol, synthetic_recording  # noqa: E402
 
 DATA = Path(__file__).parent / "data"
 TRUTH = json.loads((DATA / "truth.json").read_text())

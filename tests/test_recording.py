@@ -16,17 +16,15 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import wristjax as wj  # noqa: E402
-from wristjax.recording import (  # noqa: E402
+from wristjax.data import (  # noqa: E402
     FORMAT,
     Recording,
-    bandpass,
-    detrend,
-    dominant_frequency,
     load_recording,
     save_recording,
     sinusoid_protocol,
     synthetic_recording,
 )
+from wristjax.signal import bandpass, detrend, dominant_frequency  # noqa: E402
 
 DATA = Path(__file__).parent / "data"
 TRUTH = json.loads((DATA / "truth.json").read_text())
@@ -216,7 +214,8 @@ def test_detrend_and_bandpass():
     e = np.zeros(400)
     e[123] = 1.0
     np.testing.assert_allclose(float(g[123]), np.dot(w, bandpass(e, fs, 2.0, 12.0)), rtol=1e-9, atol=1e-12)
-    assert abs(dominant_frequency(x - 0.2 * np.sin(2 * np.pi * 30.0 * t), fs) - 5.0) < 0.05
+    f_dom = dominant_frequency(x - 0.2 * np.sin(2 * np.pi * 30.0 * t), sampling_rate=fs, f_max=20.0)
+    assert abs(float(f_dom) - 5.0) < 0.05
     with pytest.raises(ValueError, match="low < high"):
         bandpass(x, fs, 5.0, 2.0)
 

@@ -94,7 +94,7 @@ def test_local_sensitivity_matches_finite_differences(params, spec3, local_simpl
     np.testing.assert_allclose(r.S[:, 1], r.dy_dlogp[:, 1] / r.values[:, 1:2], rtol=1e-12)
     # k_joint - k_c = dM_p/dθ - dM_g/dθ, so k_p ∂/∂k_p of the difference is k_p itself plus the
     # curvature of the passive and gravity terms times the shift of θ* (a physics identity)
-    from wristjax.joint import gravity_moment, passive_moment
+    from wristjax.physics.joint import gravity_moment, passive_moment
 
     i = spec3.index("k_p")
     d = r.dy_dlogp[:, 2, i] - r.dy_dlogp[:, 1, i]
@@ -140,7 +140,7 @@ def test_zero_torque_sensitivity_matches_fd(params, spec3):
         e_a = channel_to_muscles(params, jnp.asarray([ef, ee]))
         assert abs(float(net_moment_static(params, 0.0, e_a, jnp.zeros(3), 0.0, "simplified"))) < 1e-8
     # FD: hold e_af, re-solve e_ae on perturbed parameters
-    f = jax.jit(jax.vmap(lambda z, e: ws._kc_on_c0(ws.scale_params(params, spec3, z), e, jnp.zeros(3),
+    f = jax.jit(jax.vmap(lambda z, e: ws.c0_values(ws.scale_params(params, spec3, z), e, jnp.zeros(3),
                                                     "simplified")[0], in_axes=(None, 0)))
     e_af = jnp.asarray(r.points[:, 0])
     h = 1e-5
@@ -261,7 +261,7 @@ def test_full_model_kc_sensitivity_matches_fd_and_equilibrium(params):
     u = [0.5]
     r = ws.zero_torque_sensitivity(params, u, spec=spec)
     base = ws.zero_torque_stiffness(params, u)
-    from wristjax import equilibrium as weq
+    from wristjax import statics as weq
 
     k = weq.stiffness(params, 0.0, base["e_af"], base["e_ae"])["k_c"]
     np.testing.assert_allclose(base["k_c"], np.asarray(k), rtol=1e-6)
@@ -270,7 +270,7 @@ def test_full_model_kc_sensitivity_matches_fd_and_equilibrium(params):
         dz = np.zeros(len(spec))
         dz[i] = h
         # hold the point's e_af (as zero_torque_sensitivity does) and re-solve e_ae
-        f = jax.jit(lambda z: ws._kc_on_c0(ws.scale_params(params, spec, z), jnp.asarray(base["e_af"][0]),
+        f = jax.jit(lambda z: ws.c0_values(ws.scale_params(params, spec, z), jnp.asarray(base["e_af"][0]),
                                            jnp.zeros(3))[0])
         fd = (np.asarray(f(jnp.asarray(dz))) - np.asarray(f(jnp.asarray(-dz)))) / (2 * h)
         np.testing.assert_allclose(r.dy_dlogp[0, :, i], fd, rtol=1e-3, atol=1e-6)
@@ -289,12 +289,12 @@ def test_fisher_information_window_ad_matches_fd(params):
     dtype = jnp.float64
     args = (jnp.asarray(pr[1].start, dtype), jnp.asarray(pr[1].end, dtype), jnp.asarray(0.1, dtype),
             jnp.asarray(0.2, dtype), jnp.asarray(5.0, dtype), spec, 0.2, 2e-4, 25, 143, "fwd")
-    om, J = ws._rate_jacobian(params, *args)
+    om, J = ws.rate_jacobian(params, *args)
     h = 1e-5
     for i in range(3):
         dz = np.zeros(3)
         dz[i] = h
-        op, _ = ws._rate_jacobian(ws.scale_params(params, spec, dz), *args)
-        omn, _ = ws._rate_jacobian(ws.scale_params(params, spec, -dz), *args)
+        op, _ = ws.rate_jacobian(ws.scale_params(params, spec, dz), *args)
+        omn, _ = ws.rate_jacobian(ws.scale_params(params, spec, -dz), *args)
         fd = (np.asarray(op) - np.asarray(omn)) / (2 * h)
         np.testing.assert_allclose(np.asarray(J)[..., i], fd, rtol=1e-3, atol=1e-4 * np.abs(fd).max())

@@ -11,7 +11,7 @@ import pytest
 from conftest import N_BUFFER3, SIM, canonical_inputs
 
 import wristjax as wj
-from wristjax.muscle import rigid_fibre_length
+from wristjax.physics.muscle import rigid_fibre_length
 
 
 @pytest.fixture(scope="module")

@@ -77,7 +77,7 @@ def test_interrupt_and_resume(tmp_path):
     assert rows[0][:5] == ["u_c0", "e_af", "e_ae", "theta", "k_c"] and len(rows) == 12
     p = wj.load_params(out / "params.toml")
     assert p.names == ("FCR", "ECRL", "ECRB")
-    for f in ("equilibrium_surface.png", "stiffness_surface.png", "k_c_along_C0.png", "summary.json"):
+    for f in ("equilibrium_map.png", "stiffness_map.png", "k_c_along_C0.png", "summary.json"):
         assert (out / f).stat().st_size > 0
     s = r2["summary"]
     assert sum(s["status_counts"].values()) == 25

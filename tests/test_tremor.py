@@ -20,8 +20,8 @@ def params():
 # ---------------------------------------------------------------------------------------
 # metrics on synthetic signals
 # ---------------------------------------------------------------------------------------
-_fit = jax.jit(T.harmonic_fit, static_argnames=())
-_domf = jax.jit(T.dominant_frequency)
+_fit = jax.jit(wj.signal.harmonic_fit, static_argnames=())
+_domf = jax.jit(wj.signal.dominant_frequency)
 
 
 def test_harmonic_fit_recovers_random_sinusoids():
@@ -32,7 +32,7 @@ def test_harmonic_fit_recovers_random_sinusoids():
         x = c + A * np.sin(2 * np.pi * f * t + ph)
         a_hat, ph_hat, c_hat = _fit(jnp.asarray(x), jnp.asarray(t), f, t_start=0.8)
         assert abs(float(a_hat) - A) < 1e-9 * max(1.0, A)
-        assert abs(float(T._wrap(ph_hat - ph))) < 1e-8
+        assert abs(float(wj.signal.wrap_phase(ph_hat - ph))) < 1e-8
         assert abs(float(c_hat) - c) < 1e-9
 
 
@@ -65,7 +65,7 @@ def test_dominant_frequency_within_resolution():
 
 def test_rms_of_sinusoid():
     t = np.arange(0.0, 2.0, 1e-3)
-    r = T.rms(2.0 + 0.3 * np.sin(2 * np.pi * 5 * t), t, t_start=0.0)
+    r = wj.signal.rms(2.0 + 0.3 * np.sin(2 * np.pi * 5 * t), t, t_start=0.0)
     assert abs(float(r) - 0.3 / np.sqrt(2)) < 1e-4
 
 
@@ -192,7 +192,7 @@ def test_linear_spring_damper_matches_forced_oscillator(params):
         m = fn(f)
         amp, ph = _analytic(0.2, f, k_p + k_c, b_p, J)
         assert abs(float(m.theta_amplitude) / amp - 1) < 2e-4, (f, float(m.theta_amplitude), amp)
-        assert abs(float(T._wrap(m.theta_phase - ph))) < 2e-3
+        assert abs(float(wj.signal.wrap_phase(m.theta_phase - ph))) < 2e-3
         assert abs(float(m.omega_amplitude) / (amp * 2 * np.pi * f) - 1) < 2e-4
 
 
@@ -212,7 +212,7 @@ def test_no_muscle_linear_joint_matches_forced_oscillator(params):
     m = T.tremor_metrics(tr.t, tr.theta, tr.omega, f, t_start=1.6)
     amp, ph = _analytic(0.2, f, k_p, b_p, J)
     assert abs(float(m.theta_amplitude) / amp - 1) < 1e-3
-    assert abs(float(T._wrap(m.theta_phase - ph))) < 2e-3
+    assert abs(float(wj.signal.wrap_phase(m.theta_phase - ph))) < 2e-3
 
 
 # ---------------------------------------------------------------------------------------
@@ -293,7 +293,7 @@ def test_study_config_errors_name_the_field(tmp_path):
 @pytest.mark.slow
 def test_zero_torque_point_balances_the_full_model(params):
     for e_af in (0.1, 0.4):
-        e_ae, res, valid = T.zero_torque_point(params, e_af)
+        e_ae, res, valid = wj.zero_torque_point(params, e_af)
         assert bool(valid) and float(res) < 1e-7
         e = wj.model.channel_to_muscles(params, jnp.asarray([e_af, float(e_ae)]))
         m = wj.net_moment_static(params, 0.0, e, jnp.zeros(3), 0.0, "full")

@@ -4,11 +4,24 @@ Model: Bó, Poignet, Zhang & Ang, "FES-controlled co-contraction strategies for
 pathological tremor compensation" (IROS 2009), with the decisions of MODEL.md.
 The library never changes JAX's global configuration: enable float64 yourself
 (``jax.config.update("jax_enable_x64", True)``) for solves and tests.
+
+Layout (imports run downward only):
+
+* ``physics/`` - one module per physical piece (joint, geometry, curves, activation, FES, muscle);
+* ``params``, ``inputs``, ``model`` (state, right-hand side, variants), ``solvers``;
+* ``trajectory``, ``reduced``, ``simulate`` - dynamics;
+* ``statics/`` - release equilibrium, stiffness, maps, the zero-torque curve C0;
+* ``signal`` - harmonic fit, RMS, dominant frequency, detrend, band-pass;
+* ``tremor/`` - tremor drives, metrics and studies (Fig. 5, attenuation maps);
+* ``data/`` - recordings and protocols; ``handles`` - parameter names;
+* ``inference/`` - fitting and uncertainty; ``sensitivity/`` - local, Sobol, Fisher;
+* ``sweeps``, ``io``, ``progress``, ``cli`` and ``commands/`` - orchestration.
 """
 
-from . import activation, curves, fes, geometry, joint, muscle, solvers  # noqa: F401
+from . import physics, signal, solvers  # noqa: F401
+from .physics import activation, curves, fes, geometry, joint, muscle  # noqa: F401
 from .inputs import PulseTrain, Signal, constant, make_inputs, sampled, sinusoid, sum_of_sinusoids
-from .model import VARIANTS, State, net_moment_static
+from .model import MUSCLE_VARIANTS, SIMULATE_VARIANTS, VARIANTS, State, net_moment_static
 from .params import (
     PARAMETER_TABLE,
     JointParams,
@@ -20,51 +33,56 @@ from .params import (
     save_params,
     validate_params,
 )
-from .simulate import DEFAULT_DT, Trajectory, simulate
-from .statics import STATUS_NAMES, release_equilibrium
-from .equilibrium import (  # equilibrium and stiffness maps, C0, reduced model (issue 3)
+from .trajectory import DEFAULT_DT, Trajectory
+from .simulate import simulate
+from . import statics  # noqa: F401
+from .statics import (  # equilibrium and stiffness maps, C0 (issue 3)
+    STATUS_NAMES,
     Equilibrium,
     ZeroTorqueCurve,
-    compare_full_reduced,
+    default_tol,
     device_mesh,
     equilibrium_map,
     f0,
     k_c_at,
+    release_equilibrium,
     sharded_equilibrium_map,
-    simulate_reduced_at,
     solve_equilibrium,
     stiffness,
     zero_torque_curve,
+    zero_torque_point,
 )
+from .signal import bandpass, detrend, dominant_frequency, harmonic_fit, rms
+from . import tremor  # noqa: F401
 from .tremor import (  # tremor suppression study (issue 4)
     AttenuationMap,
     Fig5Result,
     TremorMetrics,
     attenuation_map,
     attenuation_ratio,
-    dominant_frequency,
+    compare_full_reduced,
     fes_tremor_pulses,
     fig5_comparison,
-    harmonic_fit,
     mechanism_study,
     random_tremor,
+    simulate_reduced_at,
     sinusoidal_tremor,
     tremor_metrics,
 )
-from .recording import (  # recordings and synthetic data (issue 5)
+from . import data  # noqa: F401
+from .data import (  # recordings and synthetic data (issue 5)
     Protocol,
     Recording,
-    bandpass,
-    detrend,
     fig3_protocol,
     load_recording,
     save_recording,
     sinusoid_protocol,
     synthetic_recording,
 )
-from .fit import FitResult, IdentifiabilityWarning, fit, save_fit  # fitting recordings (issue 5)
-from . import sensitivity  # noqa: E402,F401  sensitivity studies and identifiability (issue 6)
-from .sensitivity import (  # noqa: E402
+from . import inference  # noqa: F401
+from .inference import FitResult, IdentifiabilityWarning, fit, make_problem, save_fit  # fitting (issue 5)
+from . import sensitivity  # noqa: F401  sensitivity studies and identifiability (issue 6)
+from .sensitivity import (
     LocalSensitivity,
     SobolResult,
     attenuation_sensitivity,

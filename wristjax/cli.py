@@ -50,6 +50,9 @@ def main(argv=None) -> int:
         # persistent XLA compilation cache: a second run skips most compilation
         jax.config.update("jax_compilation_cache_dir", cache)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    from .progress import enable_console  # noqa: PLC0415  (after parsing: --help stays fast)
+
+    enable_console()
     try:
         return int(args.func(args) or 0)
     except ValueError as e:

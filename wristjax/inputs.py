@@ -21,7 +21,6 @@ Build them with :func:`make_inputs`; it validates ranges and names the argument.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Any
 

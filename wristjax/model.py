@@ -21,11 +21,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .activation import activation_rate, natural_excitation_rate, total_excitation
-from .curves import force_length, force_velocity, passive_force, tendon_force, v_max
-from .geometry import moment_arm
-from .joint import angular_acceleration, gravity_moment, passive_moment
-from .muscle import (
+from .physics.activation import activation_rate, natural_excitation_rate, total_excitation
+from .physics.curves import force_length, force_velocity, passive_force, tendon_force, v_max
+from .physics.geometry import moment_arm
+from .physics.joint import angular_acceleration, gravity_moment, passive_moment
+from .physics.muscle import (
     ce_velocity,
     intrafusal_velocity,
     reflex_output,
@@ -35,9 +35,14 @@ from .muscle import (
     tendon_strain,
 )
 
-__all__ = ["VARIANTS", "State", "muscle_rates", "state_rates", "net_moment_static", "check_variant"]
+__all__ = ["VARIANTS", "MUSCLE_VARIANTS", "SIMULATE_VARIANTS", "State", "muscle_rates", "state_rates", "net_moment_static", "check_variant"]
 
+#: the model variants built from the physics pieces (every static and dynamic computation accepts these)
 VARIANTS = ("full", "simplified", "no_muscle")
+#: the variants that have muscles (a co-contraction stiffness k_c, a zero-torque curve)
+MUSCLE_VARIANTS = ("full", "simplified")
+#: what :func:`wristjax.simulate` accepts: the variants plus the reduced model of eqs. (13)-(14)
+SIMULATE_VARIANTS = VARIANTS + ("reduced",)
 
 
 def check_variant(variant: str, allowed=VARIANTS) -> str:

@@ -224,9 +224,9 @@ UNITS: dict[str, str] = {r["name"]: r["unit"] for r in PARAMETER_TABLE}
 _ROW = {r["name"]: r for r in PARAMETER_TABLE}
 
 # Fields whose value may be zero or negative (everything else must be > 0).
-_MAY_BE_ZERO = {"u_gamma", "k_rfs", "k_rfd", "d_ce", "d_if", "l_shft", "k_p", "b_p", "k_pg_f",
+MAY_BE_ZERO = {"u_gamma", "k_rfs", "k_rfd", "d_ce", "d_if", "l_shft", "k_p", "b_p", "k_pg_f",
                 "k_pg_e", "k_pe_f", "k_pe_e", "m_h", "d_h", "g", "pronation"}
-_MAY_BE_NEGATIVE = {"lmt_coef", "elevation", "theta_min", "pronation"}
+MAY_BE_NEGATIVE = {"lmt_coef", "elevation", "theta_min", "pronation"}
 
 
 def _dataclass_pytree(cls, meta=()):
@@ -450,9 +450,9 @@ def validate_params(params: Params) -> None:
 def _check_values(label, name, x):
     if not np.all(np.isfinite(x)):
         raise ValueError(f"{label} contains NaN or infinite values: {x}")
-    if name in _MAY_BE_NEGATIVE:
+    if name in MAY_BE_NEGATIVE:
         return
-    if name in _MAY_BE_ZERO:
+    if name in MAY_BE_ZERO:
         if np.any(x < 0):
             raise ValueError(f"{label} must be >= 0, got {x}")
     elif np.any(x <= 0):
@@ -490,7 +490,7 @@ def save_params(params: Params, path) -> None:
         "# Symbols follow Bó et al. and ../shared/MODEL.md §8; comments give unit and confidence.",
         "",
         "[meta]",
-        f"format = \"wristjax-params-1\"",
+        "format = \"wristjax-params-1\"",
         f"muscles = {_fmt(list(mp.names))}",
         "",
         "[joint]",

@@ -14,7 +14,8 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from .joint import gravity_moment, passive_moment
+from .physics.joint import gravity_moment, passive_moment
+from .trajectory import Trajectory
 
 __all__ = ["simulate_reduced"]
 
@@ -44,8 +45,6 @@ def simulate_reduced(params, inputs, k_c, *, duration: float, dt: float, theta0=
 
 @partial(jax.jit, static_argnums=(4, 5, 6))
 def _run(params, inputs, k_c, theta0, n_save, save_every, dt):
-    from .simulate import Trajectory  # noqa: PLC0415
-
     jp = params.joint
     dtype = jnp.result_type(jp.J)
     th0 = jnp.zeros((), dtype) if theta0 is None else jnp.asarray(theta0, dtype)

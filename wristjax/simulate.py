@@ -18,20 +18,16 @@ Everything is a pure function of (params, inputs): it vmaps over both.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from functools import partial
-from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from .fes import spatial_recruitment, temporal_step
 from .inputs import Inputs
-from .joint import gravity_moment, passive_moment
 from .model import (
-    VARIANTS,
+    SIMULATE_VARIANTS,
     State,
     channel_to_muscles,
     check_variant,
@@ -39,56 +35,16 @@ from .model import (
     muscle_steady_states,
     state_rates,
 )
-from .muscle import spindle_strain
 from .params import Params, validate_params
-from .statics import release_equilibrium
+from .physics.fes import spatial_recruitment, temporal_step
+from .physics.muscle import spindle_strain
+from .reduced import simulate_reduced
+from .statics.release import release_equilibrium
+from .trajectory import DEFAULT_DT, Trajectory
 
 __all__ = ["Trajectory", "simulate", "initial_state", "DEFAULT_DT", "delay_steps"]
 
-DEFAULT_DT = 2e-4  # s; from the integrator study (README)
 _CONT = ("theta", "omega", "e_n", "a", "l_m", "l_if", "a_if")
-
-
-@dataclass(frozen=True)
-class Trajectory:
-    """Simulation output, sampled every ``save_every`` steps (T samples, t[0] = 0).
-
-    Shapes: (T,) for ``t`` [s], ``theta`` [rad], ``omega`` [rad/s], ``M_muscle``,
-    ``M_mtf``, ``M_mte``, ``M_p``, ``M_g``, ``M_e`` [N·m]; (T, M) per muscle for
-    ``e_n``, ``e_at``, ``e_a`` (FES excitation), ``e_m`` (total excitation), ``a``,
-    ``l_m`` (CE length / l0; rigid length for the simplified model), ``l_if``,
-    ``a_if``, ``eps_t`` (tendon strain), ``eps_if`` (raw sensory-region strain, negative while the
-    spindle is slack; the spindle reports max(eps_if, 0)), ``u_rf``
-    (reflex output before the delay), ``F`` [N], ``moment`` [N·m] (signed).
-    Batched simulations add leading batch axes.
-    """
-
-    t: Any
-    theta: Any
-    omega: Any
-    e_n: Any
-    e_at: Any
-    e_a: Any
-    e_m: Any
-    a: Any
-    l_m: Any
-    l_if: Any
-    a_if: Any
-    eps_t: Any
-    eps_if: Any
-    u_rf: Any
-    F: Any
-    moment: Any
-    M_muscle: Any
-    M_mtf: Any
-    M_mte: Any
-    M_p: Any
-    M_g: Any
-    M_e: Any
-
-
-Trajectory = jax.tree_util.register_dataclass(
-    Trajectory, data_fields=list(Trajectory.__dataclass_fields__), meta_fields=[])
 
 
 def delay_steps(params: Params, dt: float) -> np.ndarray:
@@ -238,9 +194,8 @@ def simulate(params: Params, inputs: Inputs, *, duration: float, dt: float = DEF
     Returns:
         :class:`Trajectory`.  Under ``jax.vmap`` over params and/or inputs, batched.
     """
+    check_variant(variant, SIMULATE_VARIANTS)
     if variant == "reduced":
-        from .reduced import simulate_reduced  # noqa: PLC0415
-
         return simulate_reduced(params, inputs, reduced_stiffness, duration=duration, dt=dt, theta0=theta0,
                                 save_every=save_every)
     _validate_call(params, inputs, duration, dt, variant, save_every, max_frequency)

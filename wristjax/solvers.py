@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-__all__ = ["root_scalar", "root_scalar_with_info"]
+__all__ = ["root_scalar", "root_scalar_with_info", "implicit_root", "implicit_tangent"]
 
 
 def _solve(f, args, lo, hi, x0, n_iter):
@@ -111,17 +111,38 @@ def _root(f, args, lo, hi, x0, n_iter, method, f_ends=None):
     return _METHODS[method](f, jax.lax.stop_gradient(args), lo, hi, x0, n_iter)
 
 
-@_root.defjvp
-def _root_jvp(f, n_iter, method, primals, tangents):
-    args, lo, hi, x0, f_ends = primals
-    targs = tangents[0]
-    x, res = _root(f, args, lo, hi, x0, n_iter, method, f_ends)
+def implicit_tangent(f, x, args, targs):
+    """Tangent of a root x of ``f(·, args) = 0`` along the tangent ``targs`` of ``args``.
+
+    The implicit function theorem: dx = -(∂f/∂x)⁻¹ (∂f/∂args · targs), 0 where ∂f/∂x = 0.
+    Written in differentiable JAX operations (higher derivatives are exact, reverse mode
+    works by transposition).  The one JVP rule of every implicitly differentiated solve.
+    """
     _, f_lin = jax.linearize(f, x, args)
     dfdx = f_lin(jnp.ones_like(x), jax.tree.map(jnp.zeros_like, args))
     dfda = f_lin(jnp.zeros_like(x), targs)
     safe = jnp.where(dfdx != 0.0, dfdx, 1.0)
-    dx = jnp.where(dfdx != 0.0, -dfda / safe, 0.0)
-    return (x, res), (dx, jnp.zeros_like(res))
+    return jnp.where(dfdx != 0.0, -dfda / safe, 0.0)
+
+
+@_root.defjvp
+def _root_jvp(f, n_iter, method, primals, tangents):
+    args, lo, hi, x0, f_ends = primals
+    x, res = _root(f, args, lo, hi, x0, n_iter, method, f_ends)
+    return (x, res), (implicit_tangent(f, x, args, tangents[0]), jnp.zeros_like(res))
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(0,))
+def implicit_root(f, x, args):
+    """``x`` (a root of ``f(·, args)`` found by any means, e.g. a solve under ``stop_gradient``)
+    made implicitly differentiable in ``args`` (:func:`implicit_tangent`).  Returns ``x``."""
+    return x
+
+
+@implicit_root.defjvp
+def _implicit_root_jvp(f, primals, tangents):
+    x, args = primals
+    return x, implicit_tangent(f, x, args, tangents[1])
 
 
 def root_scalar(f, args, lo, hi, x0=None, n_iter: int = 30, method: str = "newton"):

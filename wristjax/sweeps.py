@@ -29,8 +29,9 @@ finished chunks (resume after an interruption); a changed definition starts afre
 Results: ``OUT/equilibrium_map.npz`` (e_af, e_ae, theta, k_c, k_total, k_mtf, k_mte,
 status, residual, ...), ``OUT/zero_torque_curve.csv`` (u_c0, e_af, e_ae, theta, k_c),
 ``OUT/params.toml`` (:func:`wristjax.save_params`), ``OUT/summary.json`` and the figures
-``equilibrium_surface.png`` (paper Fig. 6), ``stiffness_surface.png`` (Fig. 7) and
-``k_c_along_C0.png``.
+(:func:`wristjax.plotting.plot_maps`) ``equilibrium_map.png`` (paper Fig. 6), ``stiffness_map.png``
+(Fig. 7) - 2-D heat maps with C0 drawn on them - and ``k_c_along_C0.png``; with
+``outputs.surfaces = true`` also the 3-D surfaces ``equilibrium_surface.png``, ``stiffness_surface.png``.
 """
 
 from __future__ import annotations
@@ -47,7 +48,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .io import read_toml
+from .io import read_toml, write_csv, write_json, write_npz
+from .params import JOINT_FIELDS, MUSCLE_FIELDS, MUSCLES, default_params, load_params, save_params, validate_params
+from .plotting import plot_maps
+from .progress import Progress, reporter
+from .statics.arguments import dtype_of, static_options, u_h_vector
+from .statics.equilibrium import map_rows
+from .statics.release import STATUS_NAMES
+from .statics.zero_torque import zero_torque_curve
 
 __all__ = ["SweepSpec", "load_sweep", "parse_sweep", "run_sweep", "plot_maps"]
 
@@ -55,7 +63,7 @@ _SECTIONS = {
     "sweep": {"name", "n", "variant", "stiffness", "chunk_rows", "muscles", "params_file", "u_h", "M_e"},
     "curve": {"n"},
     "overrides": None,  # any parameter name
-    "outputs": {"figures"},
+    "outputs": {"figures", "surfaces"},
 }
 MAP_FIELDS = ("theta", "k_c", "k_total", "k_mtf", "k_mte", "k_naive", "status", "residual", "stable", "multiple",
               "M_mtf", "M_mte")
@@ -77,6 +85,7 @@ class SweepSpec:
     curve_n: int = 201
     overrides: dict = field(default_factory=dict)
     figures: bool = True
+    surfaces: bool = False
     base_dir: str = "."
 
     def key(self) -> str:
@@ -88,15 +97,13 @@ class SweepSpec:
 
     def params(self):
         """The parameter set of the sweep (defaults or params_file, then the overrides)."""
-        import wristjax as wj  # noqa: PLC0415
-
         if self.params_file:
             p = Path(self.params_file)
             if not p.is_absolute():
                 p = Path(self.base_dir) / p
-            params = wj.load_params(p)
+            params = load_params(p)
         else:
-            params = wj.default_params(self.muscles)
+            params = default_params(self.muscles)
         if self.overrides:
             try:
                 params = params.replace(**self.overrides)
@@ -105,7 +112,7 @@ class SweepSpec:
             except TypeError as e:
                 raise ValueError(f"overrides: value of the wrong shape ({e})") from None
             try:
-                wj.validate_params(params)
+                validate_params(params)
             except ValueError as e:
                 raise ValueError(f"overrides: {e}") from None
         return params
@@ -123,8 +130,6 @@ def _num(label, v, *, integer=False, lo=None, hi=None):
 
 def parse_sweep(data: dict, base_dir=".", source: str = "sweep") -> SweepSpec:
     """Validate a sweep definition (a dict as read from TOML); ValueError names the bad field."""
-    from .params import JOINT_FIELDS, MUSCLE_FIELDS, MUSCLES  # noqa: PLC0415
-
     if not isinstance(data, dict):
         raise ValueError(f"{source}: a sweep definition must be a table")
     for sect in data:
@@ -190,10 +195,11 @@ def parse_sweep(data: dict, base_dir=".", source: str = "sweep") -> SweepSpec:
                 ov[k] = float(_num(f"overrides.{k}", v))
         kw["overrides"] = ov
         o = data.get("outputs", {})
-        if "figures" in o:
-            if not isinstance(o["figures"], bool):
-                raise ValueError(f"field outputs.figures must be true or false, got {o['figures']!r}")
-            kw["figures"] = o["figures"]
+        for name in ("figures", "surfaces"):
+            if name in o:
+                if not isinstance(o[name], bool):
+                    raise ValueError(f"field outputs.{name} must be true or false, got {o[name]!r}")
+                kw[name] = o[name]
     except ValueError as e:
         raise ValueError(f"{source}: {e}") from None
     return SweepSpec(base_dir=str(base_dir), **kw)
@@ -214,19 +220,13 @@ def load_sweep(path) -> SweepSpec:
 # ---------------------------------------------------------------------------------------
 @partial(jax.jit, static_argnums=(5,))
 def _chunk(params, ef_idx, ee_idx, levels, u_h_M_e, opts):
-    from .equilibrium import _map_rows  # noqa: PLC0415
-
     u_h, M_e = u_h_M_e
-    rows = _map_rows(params, ef_idx, ee_idx, levels, u_h, M_e, opts)
+    rows = map_rows(params, ef_idx, ee_idx, levels, u_h, M_e, opts)
     return {k: rows[k] for k in MAP_FIELDS}
 
 
-def _log(msg, quiet):
-    if not quiet:
-        print(f"[wristjax sweep] {msg}", flush=True)
-
-
-def run_sweep(spec: SweepSpec, out, *, params=None, max_chunks: int | None = None, quiet: bool = False) -> dict:
+def run_sweep(spec: SweepSpec, out, *, params=None, max_chunks: int | None = None, quiet: bool = False,
+              progress: Progress | None = None) -> dict:
     """Run (or resume) a sweep into the folder ``out``.
 
     Args:
@@ -236,16 +236,15 @@ def run_sweep(spec: SweepSpec, out, *, params=None, max_chunks: int | None = Non
             (muscles / params_file); the overrides still apply.
         max_chunks: stop after computing this many new chunks (returns ``complete=False``);
             used to test interruption and resume.  ``None``: run to the end.
-        quiet: no progress lines.
+        quiet: no progress lines (same as ``progress=False``).
+        progress: callable(message) for the progress lines (default :func:`wristjax.progress.report`).
 
     Returns:
         dict with ``complete`` (bool), ``computed`` (chunk indices computed in this call),
         ``skipped`` (chunk indices reused from disk), ``files`` and, when complete, the
         ``summary`` (ranges, status counts).
     """
-    from . import equilibrium as eq  # noqa: PLC0415
-    from .io import write_json, write_npz  # noqa: PLC0415
-
+    log = reporter(False if quiet else progress)
     out = Path(out)
     chunks_dir = out / "chunks"
     chunks_dir.mkdir(parents=True, exist_ok=True)
@@ -267,15 +266,15 @@ def run_sweep(spec: SweepSpec, out, *, params=None, max_chunks: int | None = Non
         except (ValueError, OSError):
             old = None
         if old != key:
-            _log("sweep definition changed: discarding the old chunks", quiet)
+            log("sweep definition changed: discarding the old chunks")
             for f in chunks_dir.glob("rows_*.npz"):
                 f.unlink()
     write_json(meta_path, dict(key=key, name=spec.name, n=spec.n, chunk_rows=spec.chunk_rows))
-    opts = eq._options(spec.variant, spec.stiffness, 1e-4, 24, 3, 1e-8)
-    dt = eq._dtype(params)
+    opts = static_options(variant=spec.variant, stiffness_method=spec.stiffness)
+    dt = dtype_of(params)
     n, R = spec.n, min(spec.chunk_rows, spec.n)
     levels = jnp.linspace(0.0, 1.0, n, dtype=dt)
-    u_h = eq._u_h_vector(params, spec.u_h)
+    u_h = u_h_vector(params, spec.u_h)
     M_e = jnp.asarray(spec.M_e, dt)
     n_chunks = -(-n // R)
     computed, skipped = [], []
@@ -287,7 +286,7 @@ def run_sweep(spec: SweepSpec, out, *, params=None, max_chunks: int | None = Non
             skipped.append(c)
             continue
         if max_chunks is not None and len(computed) >= max_chunks:
-            _log(f"stopped after {len(computed)} new chunks (max_chunks); rerun to resume", quiet)
+            log(f"stopped after {len(computed)} new chunks (max_chunks); rerun to resume")
             return dict(complete=False, computed=computed, skipped=skipped, files=[])
         rows = np.arange(r0, r0 + R)  # fixed chunk shape (last chunk padded): one compilation
         rows = np.minimum(rows, n - 1)
@@ -299,8 +298,8 @@ def run_sweep(spec: SweepSpec, out, *, params=None, max_chunks: int | None = Non
         write_npz(path, **res)
         computed.append(c)
         done = len(computed) + len(skipped)
-        _log(f"chunk {c + 1}/{n_chunks} (rows {r0}-{r1 - 1}) in {time.time() - t0:.1f} s; "
-             f"{done}/{n_chunks} done, elapsed {time.time() - t_start:.0f} s", quiet)
+        log(f"chunk {c + 1}/{n_chunks} (rows {r0}-{r1 - 1}) in {time.time() - t0:.1f} s; "
+             f"{done}/{n_chunks} done, elapsed {time.time() - t_start:.0f} s")
     # assemble
     parts = []
     for c in range(n_chunks):
@@ -312,32 +311,26 @@ def run_sweep(spec: SweepSpec, out, *, params=None, max_chunks: int | None = Non
     EF, EE = np.meshgrid(lv, lv, indexing="ij")
     files = []
     files.append(write_npz(out / "equilibrium_map.npz", e_af=EF, e_ae=EE, **full,
-                           status_names=np.array([eq.STATUS_NAMES[i] for i in sorted(eq.STATUS_NAMES)])))
-    _log(f"zero-torque curve ({spec.curve_n} points) ...", quiet)
-    curve = eq.zero_torque_curve(params, spec.curve_n, u_h=u_h, M_e=spec.M_e, variant=spec.variant)
+                           status_names=np.array([STATUS_NAMES[i] for i in sorted(STATUS_NAMES)])))
+    log(f"zero-torque curve ({spec.curve_n} points) ...")
+    curve = zero_torque_curve(params, spec.curve_n, u_h=u_h, M_e=spec.M_e, variant=spec.variant)
     cv = {k: np.asarray(getattr(curve, k)) for k in ("u_c0", "e_af", "e_ae", "theta", "k_c", "k_total",
                                                     "residual", "valid")}
-    from .io import write_csv  # noqa: PLC0415
-
     files.append(write_csv(out / "zero_torque_curve.csv",
                            {k: cv[k] for k in ("u_c0", "e_af", "e_ae", "theta", "k_c", "k_total", "residual")},
                            header_comment=f"wristjax sweep {spec.name}: zero-torque curve C0 (f0(u_c0), "
                                           f"k_c in N·m/rad, theta in rad); exists = {bool(curve.exists)}"))
-    from .params import save_params  # noqa: PLC0415
-
     save_params(params, out / "params.toml")
     files.append(out / "params.toml")
     summary = _summary(spec, full, cv, bool(curve.exists))
     files.append(write_json(out / "summary.json", summary))
     if spec.figures:
-        files += plot_maps(out, EF, EE, full, cv, title=spec.name)
-    _log(f"done: {len(computed)} chunks computed, {len(skipped)} reused; results in {out}/", quiet)
+        files += plot_maps(out, EF, EE, full, cv, title=spec.name, surfaces=spec.surfaces)
+    log(f"done: {len(computed)} chunks computed, {len(skipped)} reused; results in {out}/")
     return dict(complete=True, computed=computed, skipped=skipped, files=[str(f) for f in files], summary=summary)
 
 
 def _summary(spec, full, cv, exists) -> dict:
-    from .equilibrium import STATUS_NAMES  # noqa: PLC0415
-
     st = full["status"]
     ok = st == 0
     th = full["theta"][ok]
@@ -355,44 +348,3 @@ def _summary(spec, full, cv, exists) -> dict:
         C0_k_c_start_end=[float(kc[0]), float(kc[-1])] if kc.size else None,
         C0_points_valid=int(valid.sum()), C0_points=int(valid.size),
     )
-
-
-def plot_maps(out, EF, EE, full, cv, title="") -> list:
-    """The paper's Fig. 6 (θ* surface), Fig. 7 (k_c surface) with C0 in red, and k_c along u_c0."""
-    import matplotlib  # noqa: PLC0415
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-
-    from .io import save_figure  # noqa: PLC0415
-
-    out = Path(out)
-    files = []
-    valid = cv["valid"].astype(bool)
-    for fname, key, zlabel, ctitle in (
-        ("equilibrium_surface.png", "theta", "θ* [rad] (+ flexion)", "equilibrium angle (paper Fig. 6)"),
-        ("stiffness_surface.png", "k_c", "k_c [N·m/rad]", "co-contraction stiffness (paper Fig. 7)"),
-    ):
-        Z = np.where(full["status"] == 3, np.nan, full[key])
-        fig = plt.figure(figsize=(7, 5.5))
-        ax = fig.add_subplot(111, projection="3d")
-        ax.plot_surface(EF, EE, Z, cmap="viridis", linewidth=0, antialiased=True, alpha=0.85)
-        zc = np.zeros_like(cv["e_af"]) if key == "theta" else cv["k_c"]
-        zbase = np.nanmin(Z)
-        ax.plot(cv["e_af"][valid], cv["e_ae"][valid], zc[valid], "r-", lw=2.5, label="C0 (θ* = 0)")
-        ax.plot(cv["e_af"][valid], cv["e_ae"][valid], np.full(valid.sum(), zbase), "r--", lw=1.5,
-                label="projection")
-        ax.set_xlabel("e_af (flexor FES)")
-        ax.set_ylabel("e_ae (extensor FES)")
-        ax.set_zlabel(zlabel)
-        ax.set_title(f"{title}: {ctitle}")
-        ax.legend(loc="upper left")
-        files.append(save_figure(fig, out / fname))
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.plot(cv["u_c0"][valid], cv["k_c"][valid], "r-")
-    ax.set_xlabel("u_c0 (normalised arc length along C0)")
-    ax.set_ylabel("k_c(f0(u_c0)) [N·m/rad]")
-    ax.set_title(f"{title}: stiffness along the zero-torque curve")
-    ax.grid(True, alpha=0.3)
-    files.append(save_figure(fig, out / "k_c_along_C0.png"))
-    return files

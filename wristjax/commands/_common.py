@@ -22,5 +22,4 @@ def load_params_from_args(args):
     return wj.default_params(tuple(m.strip() for m in args.muscles.split(",") if m.strip()))
 
 
-def progress(msg: str) -> None:
-    print(f"[wristjax] {msg}", flush=True)
+from ..progress import report as progress  # noqa: E402,F401  the one progress idiom (the CLI shows it)

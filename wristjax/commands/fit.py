@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
-import time
 from pathlib import Path
 
 from ._common import add_params_options, load_params_from_args, progress
@@ -59,14 +57,6 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _bar(k: int, n: int, loss: float, t0: float) -> None:
-    w = 30
-    f = int(w * k / n)
-    sys.stdout.write(f"\r[wristjax fit] [{'#' * f}{'.' * (w - f)}] step {k}/{n}  best loss {loss:.6g}  "
-                     f"{time.time() - t0:.0f} s")
-    sys.stdout.flush()
-
-
 def run(args: argparse.Namespace) -> int:
     import matplotlib  # noqa: PLC0415
 
@@ -75,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np  # noqa: PLC0415
 
     import wristjax as wj  # noqa: PLC0415
-    from wristjax.fit import fit, save_fit  # noqa: PLC0415
+    from wristjax.inference import fit, save_fit  # noqa: PLC0415
     from wristjax.io import save_figure  # noqa: PLC0415
 
     params = load_params_from_args(args)
@@ -97,12 +87,10 @@ def run(args: argparse.Namespace) -> int:
 
     progress(f"fitting {len(recs)} recording(s) ({', '.join(r.label for r in recs)}), free: {args.free}; "
              f"variant {args.variant}, method {args.method} (the first step compiles)")
-    t0 = time.time()
     res = fit(recs, params, free=args.free, drive0=drive0 or None, variant=args.variant, dt=args.dt,
               method=args.method, n_steps=args.n_steps, learning_rate=args.lr, n_restarts=args.restarts,
               key=jax.random.PRNGKey(args.seed), sigma_rate=args.sigma_rate, sigma_angle=args.sigma_angle,
-              max_step=args.max_step, se_tol=args.se_tol, progress=lambda k, n, loss: _bar(k, n, loss, t0))
-    print()
+              max_step=args.max_step, se_tol=args.se_tol, progress=progress)
     out = Path(args.out)
     paths = save_fit(res, out, truth=truth)
     # figures

@@ -49,7 +49,7 @@ def _stage_sensitivity(params, out: Path, args) -> list[str]:
     """Sensitivity studies (issue 6): local/global k_c along C0, attenuation, Fisher-information protocols."""
     from ..sensitivity import run_study  # noqa: PLC0415
 
-    return ["sensitivity: " + line for line in run_study(params, out, log=progress)]
+    return ["sensitivity: " + line for line in run_study(params, out, progress=progress)]
 
 
 # (name, function(params, out_dir, args) -> summary lines, part of the default run?)

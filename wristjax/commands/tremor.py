@@ -287,7 +287,7 @@ def _fes(params, out, cfg, f, T, np, jax):
                                  pulse_width=float(c["pulse_width"]), pulse_frequency=float(c["pulse_frequency"]),
                                  duty=float(c["duty"]))
     e_af = float(c["e_af"])
-    e_ae = float(T.zero_torque_point(params, e_af)[0])
+    e_ae = float(wj.zero_torque_point(params, e_af)[0])
     res = {}
     for label, (a, b) in (("bursts only", (0.0, 0.0)), ("bursts + co-contraction", (e_af, e_ae))):
         inp = wj.make_inputs(params.n_muscles, e_af=a, e_ae=b, pulses=pulses)

@@ -38,7 +38,7 @@ from .curves import (
     v_max,
 )
 from .geometry import moment_arm, mt_length
-from .solvers import root_scalar
+from ..solvers import root_scalar
 
 __all__ = [
     "tendon_strain",

@@ -1,0 +1,189 @@
+"""The release equilibrium: the stable angle the wrist reaches when released from θ = 0.
+
+The one implementation (MODEL.md §6/§8): the net static moment
+(:func:`wristjax.model.net_moment_static`) is scanned from 0 in the direction it pushes
+(``n_scan`` cells to each limit); the first sign change from pushing-forward to pushing-back
+(a stable root, dM/dθ < 0) is refined by ``n_polish`` safeguarded Newton steps (dM/dθ by one
+forward-mode derivative through the implicitly differentiated muscle solves, each step's muscle
+solves warm-started from the previous one's) and made implicitly differentiable with
+:func:`wristjax.solvers.implicit_root`.  Without a crossing the wrist rests at the limit it is
+pushed to.  :func:`release_equilibrium` is this solve for one co-activation;
+:mod:`wristjax.statics.equilibrium` adds the stiffness row and the map.
+
+Status codes (ints, usable inside jit/vmap):
+``CONVERGED = 0``, ``AT_FLEXION_LIMIT = 1``, ``AT_EXTENSION_LIMIT = 2``, ``FAILED = 3``.
+
+Tolerance policy (one for every static solve): a root counts as converged when its
+|net moment| is at most :func:`default_tol` (√eps of the dtype × 1 N·m) unless the caller
+passes ``tol``; a point of C0 is held to a tenth of it times the size of the moments involved.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from ..model import net_moment_static
+from ..solvers import implicit_root
+from .arguments import dtype_of
+from .stiffness import settled_slope
+
+__all__ = ["CONVERGED", "AT_FLEXION_LIMIT", "AT_EXTENSION_LIMIT", "FAILED", "STATUS_NAMES", "NET_MOMENT",
+           "default_tol", "scan_grid", "release_bracket", "release_solve", "limit_status", "release_equilibrium"]
+
+CONVERGED, AT_FLEXION_LIMIT, AT_EXTENSION_LIMIT, FAILED = 0, 1, 2, 3
+STATUS_NAMES = {CONVERGED: "converged", AT_FLEXION_LIMIT: "no equilibrium in range (rests at flexion limit)",
+                AT_EXTENSION_LIMIT: "no equilibrium in range (rests at extension limit)", FAILED: "solver failed"}
+
+
+def _net_full(theta, args):
+    params, e_a, u_h, M_e = args
+    return net_moment_static(params, theta, e_a, u_h, M_e, "full")
+
+
+def _net_simplified(theta, args):
+    params, e_a, u_h, M_e = args
+    return net_moment_static(params, theta, e_a, u_h, M_e, "simplified")
+
+
+def _net_none(theta, args):
+    params, e_a, u_h, M_e = args
+    return net_moment_static(params, theta, e_a, u_h, M_e, "no_muscle")
+
+
+#: variant -> module-level (hashable) residual f(θ, (params, e_a, u_h, M_e)) = net static moment [N·m]
+NET_MOMENT = {"full": _net_full, "simplified": _net_simplified, "no_muscle": _net_none}
+
+
+def default_tol(dtype) -> float:
+    """Default convergence tolerance on |net moment| [N·m]: sqrt(machine eps of ``dtype``) × 1 N·m.
+
+    1.5e-8 N·m in float64 (the default map's residuals stay below 3e-11), 3.5e-4 N·m in float32
+    (residuals up to 1.6e-4 on the 101² map: the muscle solves and the net moment, a difference of
+    moments of several N·m, lose digits), so float32 maps are not all "failed".
+    """
+    return float(np.sqrt(np.finfo(np.dtype(dtype)).eps))
+
+
+def scan_grid(params, n_scan: int):
+    """(2 n_scan + 1,) angles [rad] from θ_min to θ_max with θ = 0 at index ``n_scan``."""
+    jp = params.joint
+    u = jnp.linspace(0.0, 1.0, n_scan + 1, dtype=dtype_of(params))
+    return jnp.concatenate([jp.theta_min * u[::-1], jp.theta_max * u[1:]])
+
+
+def release_bracket(mg, grid, n_scan: int):
+    """Where the wrist released from θ = 0 stops, read off a scan of the net static moment.
+
+    Args:
+        mg: (2 n_scan + 1,) net moment [N·m] on ``grid``; grid: angles [rad], θ = 0 at index n_scan.
+        n_scan: static number of cells on each side of 0.
+
+    Returns:
+        (flex, any_cross, j, side, gside): ``flex`` (the moment at 0 pushes into flexion),
+        ``side``/``gside`` the moment and angles of the half it pushes into, ordered from 0
+        outwards, ``any_cross`` (a sign change, i.e. a stable root, lies on that half) and ``j``
+        the first cell [gside[j], gside[j+1]] holding it.
+    """
+    flex = mg[n_scan] >= 0.0
+    side = jnp.where(flex, mg[n_scan:], mg[n_scan::-1])
+    gside = jnp.where(flex, grid[n_scan:], grid[n_scan::-1])
+    crossed = jnp.where(flex, 1.0, -1.0) * side[1:] < 0.0
+    return flex, jnp.any(crossed), jnp.argmax(crossed), side, gside
+
+
+def _polish_step(params, e_a, u_h, M_e, variant, x, lo, hi, guess):
+    """One safeguarded Newton step on the net moment (a step leaving [lo, hi] bisects instead)."""
+    ss, _, fx, dfx = settled_slope(params, x, e_a, u_h, M_e, variant, guess)
+    lo = jnp.where(fx >= 0.0, x, lo)
+    hi = jnp.where(fx <= 0.0, x, hi)
+    xn = x - fx / jnp.where(dfx != 0.0, dfx, -1.0)
+    ok = (dfx < 0.0) & (xn >= lo) & (xn <= hi) & jnp.isfinite(xn)
+    xn = jnp.where(ok, xn, 0.5 * (lo + hi))
+    xn = jnp.where(fx == 0.0, x, xn)
+    return xn, lo, hi, ss["l_if"]
+
+
+def release_solve(params, e_a, u_h, M_e, grid, mg, variant, n_scan, n_polish, lif_grid=None):
+    """The release equilibrium of one co-activation from its scan ``mg`` (net moment on ``grid``).
+
+    Args:
+        params, e_a (M,), u_h (M,), M_e: as in :func:`release_equilibrium`; grid, mg: the scan
+        (:func:`scan_grid`); variant; n_scan, n_polish: static ints; lif_grid: optional (M, G)
+        intrafusal lengths on ``grid`` (warm start of the first polish step, by interpolation).
+
+    Returns:
+        dict: ``theta`` [rad] (implicitly differentiable; the limit when ``at_limit``),
+        ``at_limit``, ``flex`` (bools), ``multiple`` (more than one stable root on the scan),
+        ``guess`` ((M,) l_if of the last polish step, or None).
+    """
+    jp = params.joint
+    args = (params, e_a, u_h, M_e)
+    flex, any_cross, j, side, gside = release_bracket(mg, grid, n_scan)
+    a_, b_ = gside[j], gside[j + 1]
+    fa, fb = side[j], side[j + 1]
+    # increasing-θ orientation: f(lo) >= 0 >= f(hi) for a stable root
+    lo, hi = jnp.minimum(a_, b_), jnp.maximum(a_, b_)
+    x0 = jnp.clip(a_ - fa * (b_ - a_) / jnp.where(fb != fa, fb - fa, 1.0), lo, hi)  # regula falsi
+    n_stable = jnp.sum((mg[:-1] > 0.0) & (mg[1:] <= 0.0))  # stable roots anywhere on the scan
+    cst = lax.stop_gradient
+    # the first step solves the muscles cold (or from the scan); the others start from the previous
+    # step's l_if.  Without a crossing the polish is pinned at the limit.
+    lim = jnp.where(flex, jp.theta_max, jp.theta_min)
+    at_limit = ~any_cross
+    x0, lo, hi = (jnp.where(at_limit, lim, v) for v in (x0, lo, hi))
+    x, lo, hi = cst(x0), cst(lo), cst(hi)
+    guess = None
+    if lif_grid is not None:
+        side_lif = jnp.where(flex, lif_grid[:, n_scan:], lif_grid[:, n_scan::-1])
+        w = (x0 - a_) / jnp.where(b_ != a_, b_ - a_, 1.0)
+        guess = cst(jnp.where(at_limit, side_lif[:, -1], side_lif[:, j] + w * (side_lif[:, j + 1] - side_lif[:, j])))
+    cargs = tuple(cst(v) for v in (params, e_a, u_h, M_e))
+    if n_polish > 0:
+        x, lo, hi, guess = _polish_step(*cargs, variant, x, lo, hi, guess)
+        x, lo, hi, guess = lax.fori_loop(1, n_polish, lambda _, st: _polish_step(*cargs, variant, *st),
+                                         (x, lo, hi, guess))
+    x = jnp.where(at_limit, lim, x)
+    theta = implicit_root(NET_MOMENT[variant], x, args)
+    theta = jnp.where(at_limit, cst(lim), theta)
+    return dict(theta=theta, at_limit=at_limit, flex=flex, multiple=n_stable > 1,
+                guess=None if guess is None else cst(guess))
+
+
+def limit_status(at_limit, flex, converged, finite):
+    """Status codes from the solve's flags (the limit codes win; non-finite is FAILED)."""
+    status = jnp.where(at_limit, jnp.where(flex, AT_FLEXION_LIMIT, AT_EXTENSION_LIMIT),
+                       jnp.where(converged, CONVERGED, FAILED))
+    return jnp.where(finite, status, FAILED).astype(jnp.int32)
+
+
+def release_equilibrium(params, e_a, u_h, M_e=0.0, variant="full", n_scan: int = 24, n_polish: int = 3,
+                        tol: float | None = None):
+    """Stable equilibrium angle reached on release from θ = 0, for one co-activation.
+
+    Args:
+        params: unbatched :class:`~wristjax.params.Params`.
+        e_a: (M,) FES excitation per muscle; u_h: (M,) descending drive; M_e: external
+            moment [N·m]; variant: "full", "simplified" or "no_muscle".
+        n_scan: scan cells between 0 and each limit; n_polish: Newton steps (static ints).
+        tol: residual [N·m] below which the root counts as converged (default :func:`default_tol`).
+
+    Returns:
+        (theta [rad], |residual| [N·m], status int) - differentiable in theta through the
+        implicit function theorem.  At a limit, theta is the limit and residual the
+        unbalanced net moment there.
+    """
+    f = NET_MOMENT[variant]
+    dtype = dtype_of(params)
+    args = (params, e_a, u_h, jnp.asarray(M_e, dtype=dtype))
+    grid = scan_grid(params, n_scan)
+    mg = jax.vmap(lambda th: f(th, lax.stop_gradient(args)))(grid)
+    sol = release_solve(params, e_a, u_h, args[3], grid, mg, variant, n_scan, n_polish)
+    theta = sol["theta"]
+    res = lax.stop_gradient(jnp.abs(f(theta, args)))
+    tol = default_tol(dtype) if tol is None else tol
+    ok = jnp.isfinite(theta) & jnp.isfinite(res)
+    status = limit_status(sol["at_limit"], sol["flex"], res <= tol, ok)
+    return theta, res, status
