@@ -166,8 +166,8 @@ def test_float32_map_uses_a_dtype_aware_tolerance(emap):
     assert np.asarray(m32.converged).sum() >= 5
     assert np.max(np.abs(np.asarray(m32.theta, np.float64) - np.asarray(m64.theta))) < 1e-4
     conv = np.asarray(m64.converged)
-    assert np.max(np.asarray(m32.residual)[conv]) <= wj.equilibrium.default_tol(jnp.float32)
-    assert wj.equilibrium.default_tol(jnp.float64) == pytest.approx(1.49e-8, rel=1e-2)
+    assert np.max(np.asarray(m32.residual)[conv]) <= wj.default_tol(jnp.float32)
+    assert wj.default_tol(jnp.float64) == pytest.approx(1.49e-8, rel=1e-2)
 
 
 def test_bad_inputs_raise_naming_argument():

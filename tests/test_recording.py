@@ -245,3 +245,24 @@ def test_synthetic_recording_noise_and_reproducibility(tmp_path):
     assert np.max(np.abs(integ - (clean.angle - clean.angle[0]))) < 0.02 * np.ptp(clean.angle) + 1e-5
     # stimulation schedule is the protocol's (co-contraction step at 0.25 s)
     np.testing.assert_array_equal(again.stim["excitation_flexor"], np.where(proto.t >= 0.25, 0.3, 0.1))
+
+
+def test_recording_constructor_validates_like_the_loader():
+    t = np.arange(50) / 100.0
+    rate = np.sin(2 * np.pi * 5 * t)
+    rec = Recording(t=t, angular_rate=rate, sampling_rate=100.0)
+    assert rec.n == 50 and rec.angular_rate.dtype == float
+    bad = rate.copy()
+    bad[7] = np.nan
+    with pytest.raises(ValueError, match="sample 7: NaN/missing value in column 'angular_rate'"):
+        Recording(t=t, angular_rate=bad, sampling_rate=100.0)
+    with pytest.raises(ValueError, match="does not match the time column"):
+        Recording(t=t, angular_rate=rate, sampling_rate=50.0)
+    with pytest.raises(ValueError, match="column 'angular_rate' has 49 values"):
+        Recording(t=t, angular_rate=rate[:-1], sampling_rate=100.0)
+    with pytest.raises(ValueError, match="column 'excitation_flexor' must lie in"):
+        Recording(t=t, angular_rate=rate, sampling_rate=100.0, stim={"excitation_flexor": np.full(50, 1.5)})
+    with pytest.raises(ValueError, match="unknown column"):
+        Recording(t=t, angular_rate=rate, sampling_rate=100.0, stim={"emg": np.zeros(50)})
+    with pytest.raises(ValueError, match="time goes backwards"):
+        rec.replace(t=t[::-1].copy())

@@ -164,8 +164,6 @@ PARAMETER_TABLE: list[dict[str, Any]] = [
          meaning="gain of eq. (11) while a pulse is on (u_a > e_at)"),
     dict(name="T_ea_rise", group="muscle", default=0.0005, unit="s", confidence="ASSUMED",
          source="dossier §8 (pulse-scale rise)", meaning="time constant of eq. (11) while a pulse is on"),
-    dict(name="k_ea_fall", group="muscle", default=1.0, unit="-", confidence="ASSUMED",
-         source="dossier §8", meaning="gain of eq. (11) between pulses (multiplies u_a = 0)"),
     dict(name="T_ea_fall", group="muscle", default=0.040, unit="s", confidence="ASSUMED",
          source="dossier §8 (twitch relaxation scale)", meaning="time constant of eq. (11) between pulses"),
     # --- spindle and reflex, eq. (12) ---
@@ -223,6 +221,9 @@ JOINT_FIELDS: tuple[str, ...] = tuple(r["name"] for r in PARAMETER_TABLE if r["g
 UNITS: dict[str, str] = {r["name"]: r["unit"] for r in PARAMETER_TABLE}
 _ROW = {r["name"]: r for r in PARAMETER_TABLE}
 
+#: fields of earlier parameter files that are read and ignored (why), so old files stay loadable
+RETIRED_FIELDS = {"k_ea_fall": "the gain of eq. (11) between pulses multiplies u_a = 0: it never had an effect"}
+
 # Fields whose value may be zero or negative (everything else must be > 0).
 MAY_BE_ZERO = {"u_gamma", "k_rfs", "k_rfd", "d_ce", "d_if", "l_shft", "k_p", "b_p", "k_pg_f",
                 "k_pg_e", "k_pe_f", "k_pe_e", "m_h", "d_h", "g", "pronation"}
@@ -270,7 +271,6 @@ class MuscleParams:
     x_slope: Any
     k_ea_rise: Any
     T_ea_rise: Any
-    k_ea_fall: Any
     T_ea_fall: Any
     phi_if: Any
     eps0_if: Any
@@ -563,7 +563,7 @@ def load_params(path, dtype=None) -> Params:
                 mv[k].append([_as_float(p, f"muscles.{n}.lmt_coef", u) for u in v])
             else:
                 mv[k].append(_as_float(p, f"muscles.{n}.{k}", tab[k]))
-        extra = set(tab) - set(MUSCLE_FIELDS) - {"role", "channel"}
+        extra = set(tab) - set(MUSCLE_FIELDS) - {"role", "channel"} - set(RETIRED_FIELDS)
         if extra:
             raise ValueError(f"{p}: unknown field(s) in [muscles.{n}]: {sorted(extra)}")
     mp = MuscleParams(**{k: jnp.asarray(np.array(v, dtype=np.float64), dtype=dtype) for k, v in mv.items()},

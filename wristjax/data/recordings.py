@@ -137,8 +137,22 @@ class Recording:
     def has_pulses(self) -> bool:
         return any(k.startswith("amplitude_") for k in self.stim)
 
+    def __post_init__(self):
+        """Validate what was given exactly as the loader does (ValueError naming the field or sample)."""
+        cols = {"time_s": self.t, "angular_rate": self.angular_rate}
+        if self.angle is not None:
+            cols["angle"] = self.angle
+        if not isinstance(self.stim, dict):
+            raise ValueError(f"Recording: stim must be a dict of columns, got {type(self.stim).__name__}")
+        cols.update(self.stim)
+        units = {c: _SI_UNIT[COLUMNS[c]] for c in cols if c in COLUMNS and c != "time_s"}
+        meta = {"format": FORMAT, "sampling_rate_hz": self.sampling_rate, "units": units}
+        t, rate, angle, stim, fs, _ = _checked(self.source or "Recording", cols, meta)
+        for name, v in (("t", t), ("angular_rate", rate), ("angle", angle), ("stim", stim), ("sampling_rate", fs)):
+            object.__setattr__(self, name, v)
+
     def replace(self, **changes) -> Recording:
-        """Copy with fields changed (e.g. a filtered ``angular_rate``)."""
+        """Copy with fields changed (e.g. a filtered ``angular_rate``); validated again."""
         return dataclasses.replace(self, **changes)
 
 
@@ -153,6 +167,12 @@ def _where(src, row_lines, i):
 
 def _validate(src: str, columns: dict, meta: dict, row_lines=None) -> Recording:
     """Check columns + metadata and convert to a :class:`Recording` (SI units)."""
+    t, rate, angle, data, fs, meta = _checked(src, columns, meta, row_lines)
+    return Recording(t=t, angular_rate=rate, angle=angle, stim=data, sampling_rate=fs, metadata=meta, source=src)
+
+
+def _checked(src: str, columns: dict, meta: dict, row_lines=None):
+    """The checks of :func:`_validate`; returns (t, rate, angle, stim, sampling rate, metadata) in SI."""
     fmt = meta.get("format")
     if fmt is None:
         raise ValueError(f"{src}: missing metadata field 'format' (expected '{FORMAT}')")
@@ -261,7 +281,7 @@ def _validate(src: str, columns: dict, meta: dict, row_lines=None) -> Recording:
             raise ValueError(f"{_where(src, row_lines, i)}: column '{c}' must be >= 0, got {float(v[i]):g}")
     meta = dict(meta)
     meta["units"] = {c: units.get(c, "s") for c in columns}
-    return Recording(t=t, angular_rate=rate, angle=angle, stim=data, sampling_rate=fs, metadata=meta, source=src)
+    return t, rate, angle, data, fs, meta
 
 
 def _parse_units(src, s: str) -> dict:

@@ -19,39 +19,13 @@ validity range) are never differentiated.
 
 from ..handles import EXCLUDED_FIELDS, ParamSpec, nominal_values, parameter_spec, scale_params
 from .attenuation import attenuation_sensitivity
-from .fisher import (
-    FIM_FIELDS,
-    IMPEDANCE_FIELDS,
-    FisherProtocol,
-    FisherResult,
-    compare_protocols,
-    fisher_information,
-    rate_jacobian,
-    tremor_protocols,
-)
+from .fisher import (FIM_FIELDS, IMPEDANCE_FIELDS, FisherProtocol, FisherResult, compare_protocols,
+    fisher_information, rate_jacobian, tremor_protocols)
 from .plots import plot_fisher, plot_sensitivity_heatmap, plot_sobol
-from .sobol import (
-    GLOBAL_RANGES,
-    STATIC_GLOBAL_NAMES,
-    SobolResult,
-    global_sensitivity,
-    params_from_unit,
-    saltelli_sample,
-    sobol_estimates,
-    sobol_indices,
-)
-from .static import (
-    STATIC_QUANTITIES,
-    LocalSensitivity,
-    c0_values,
-    local_sensitivity,
-    ranked_table,
-    ranked_table_markdown,
-    static_quantities,
-    zero_torque_points,
-    zero_torque_sensitivity,
-    zero_torque_stiffness,
-)
+from .sobol import (GLOBAL_RANGES, STATIC_GLOBAL_NAMES, SobolResult, global_sensitivity, params_from_unit,
+    saltelli_sample, sobol_estimates, sobol_indices)
+from .static import (STATIC_QUANTITIES, LocalSensitivity, c0_values, local_sensitivity, ranked_table,
+    ranked_table_markdown, static_quantities, zero_torque_points, zero_torque_sensitivity, zero_torque_stiffness)
 from .study import run_study
 
 __all__ = ["EXCLUDED_FIELDS", "ParamSpec", "nominal_values", "parameter_spec", "scale_params",

@@ -22,7 +22,7 @@ from .static import LocalSensitivity, normalise, zero_torque_points
 __all__ = ["attenuation_sensitivity", "no_muscle_amplitude", "ATTENUATION_SKIP"]
 
 #: FES pulse fields, which the direct excitation of the attenuation study does not use
-ATTENUATION_SKIP = ("i_rh", "p_ch", "x_mid", "x_slope", "k_ea_rise", "T_ea_rise", "k_ea_fall", "T_ea_fall")
+ATTENUATION_SKIP = ("i_rh", "p_ch", "x_mid", "x_slope", "k_ea_rise", "T_ea_rise", "T_ea_fall")
 
 
 def no_muscle_amplitude(params, amplitude, frequency):
@@ -75,8 +75,7 @@ def attenuation_sensitivity(params: Params, u_c0=(0.25, 0.5, 0.75), *, spec: Par
         ratio, < 1 = attenuated); ``dy_dlogp`` = p ∂(ratio)/∂p.
     """
     if spec is None:
-        skip = {"i_rh", "p_ch", "x_mid", "x_slope", "k_ea_rise", "T_ea_rise", "k_ea_fall", "T_ea_fall"}
-        fields = [f for f in MUSCLE_FIELDS + JOINT_FIELDS if f not in EXCLUDED_FIELDS and f not in skip
+        fields = [f for f in MUSCLE_FIELDS + JOINT_FIELDS if f not in EXCLUDED_FIELDS and f not in ATTENUATION_SKIP
                   and f != "lmt_coef"]
         spec = parameter_spec(params, fields, per_muscle=False)
     if not (0 < rel_step < 0.5):

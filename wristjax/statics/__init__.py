@@ -11,16 +11,8 @@ Built on the model's net static moment, bottom up:
 
 from .arguments import StaticOptions, static_options
 from .equilibrium import Equilibrium, device_mesh, equilibrium_map, sharded_equilibrium_map, solve_equilibrium
-from .release import (
-    AT_EXTENSION_LIMIT,
-    AT_FLEXION_LIMIT,
-    CONVERGED,
-    FAILED,
-    STATUS_NAMES,
-    default_tol,
-    release_bracket,
-    release_equilibrium,
-)
+from .release import (AT_EXTENSION_LIMIT, AT_FLEXION_LIMIT, CONVERGED, FAILED, STATUS_NAMES, default_tol,
+    release_bracket, release_equilibrium)
 from .stiffness import point_stiffness, stiffness
 from .zero_torque import ZeroTorqueCurve, f0, k_c_at, stiffness_on_c0, zero_torque_curve, zero_torque_point
 

@@ -138,7 +138,8 @@ def equilibrium_row(params, e_a, u_h, M_e, grid, mg, opts: StaticOptions, lif_gr
     (k_total > 0) and the residual includes each muscle's own force-balance error.
     ``lif_grid``: optional (M, G) intrafusal lengths of the muscles on ``grid`` (from the scan).
     """
-    sol = release_solve(params, e_a, u_h, M_e, grid, mg, opts.variant, opts.n_scan, opts.n_polish, lif_grid)
+    sol = release_solve(params, e_a, u_h, M_e, grid, mg, opts.variant, opts.n_scan, opts.n_polish, lif_grid,
+                        method="newton")
     theta = sol["theta"]
     k = point_stiffness(params, theta, e_a, u_h, M_e, opts.variant, opts.stiffness_method, opts.fd_step,
                         sol["guess"])

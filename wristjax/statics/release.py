@@ -3,12 +3,13 @@
 The one implementation (MODEL.md §6/§8): the net static moment
 (:func:`wristjax.model.net_moment_static`) is scanned from 0 in the direction it pushes
 (``n_scan`` cells to each limit); the first sign change from pushing-forward to pushing-back
-(a stable root, dM/dθ < 0) is refined by ``n_polish`` safeguarded Newton steps (dM/dθ by one
-forward-mode derivative through the implicitly differentiated muscle solves, each step's muscle
-solves warm-started from the previous one's) and made implicitly differentiable with
-:func:`wristjax.solvers.implicit_root`.  Without a crossing the wrist rests at the limit it is
-pushed to.  :func:`release_equilibrium` is this solve for one co-activation;
-:mod:`wristjax.statics.equilibrium` adds the stiffness row and the map.
+(a stable root, dM/dθ < 0) is refined in its cell (:func:`release_solve`) either by safeguarded
+Newton steps (dM/dθ by one forward-mode derivative through the implicitly differentiated muscle
+solves, warm-started; the maps) or by the derivative-free bracketing solver of
+:mod:`wristjax.solvers` (quick to compile inside simulations; the default of
+:func:`release_equilibrium`).  Both are implicitly differentiable through the one rule of
+:func:`wristjax.solvers.implicit_tangent`.  Without a crossing the wrist rests at the limit it is
+pushed to.  :mod:`wristjax.statics.equilibrium` adds the stiffness row and the map.
 
 Status codes (ints, usable inside jit/vmap):
 ``CONVERGED = 0``, ``AT_FLEXION_LIMIT = 1``, ``AT_EXTENSION_LIMIT = 2``, ``FAILED = 3``.
@@ -26,7 +27,7 @@ import numpy as np
 from jax import lax
 
 from ..model import net_moment_static
-from ..solvers import implicit_root
+from ..solvers import implicit_root, root_scalar_with_info
 from .arguments import dtype_of
 from .stiffness import settled_slope
 
@@ -106,33 +107,44 @@ def _polish_step(params, e_a, u_h, M_e, variant, x, lo, hi, guess):
     return xn, lo, hi, ss["l_if"]
 
 
-def release_solve(params, e_a, u_h, M_e, grid, mg, variant, n_scan, n_polish, lif_grid=None):
+def release_solve(params, e_a, u_h, M_e, grid, mg, variant, n_scan, n_iter, lif_grid=None, method="newton"):
     """The release equilibrium of one co-activation from its scan ``mg`` (net moment on ``grid``).
 
     Args:
         params, e_a (M,), u_h (M,), M_e: as in :func:`release_equilibrium`; grid, mg: the scan
-        (:func:`scan_grid`); variant; n_scan, n_polish: static ints; lif_grid: optional (M, G)
-        intrafusal lengths on ``grid`` (warm start of the first polish step, by interpolation).
+        (:func:`scan_grid`); variant; n_scan, n_iter: static ints (refinement iterations);
+        lif_grid: optional (M, G) intrafusal lengths on ``grid`` (warm start of the first Newton
+        step, by interpolation); method: how the bracketing cell is refined, "newton" (safeguarded
+        Newton with dM/dθ by one forward-mode derivative and warm-started muscle solves: fewest
+        evaluations, used by the maps) or "bracket" (derivative-free Chandrupatla of
+        :mod:`wristjax.solvers`: no derivative traced inside the loop, so it compiles quickly
+        inside simulations).
 
     Returns:
         dict: ``theta`` [rad] (implicitly differentiable; the limit when ``at_limit``),
         ``at_limit``, ``flex`` (bools), ``multiple`` (more than one stable root on the scan),
-        ``guess`` ((M,) l_if of the last polish step, or None).
+        ``guess`` ((M,) l_if of the last Newton step, or None), ``residual`` (|net moment| at
+        theta from the bracketing solver, or None for "newton").
     """
     jp = params.joint
     args = (params, e_a, u_h, M_e)
     flex, any_cross, j, side, gside = release_bracket(mg, grid, n_scan)
     a_, b_ = gside[j], gside[j + 1]
     fa, fb = side[j], side[j + 1]
+    n_stable = jnp.sum((mg[:-1] > 0.0) & (mg[1:] <= 0.0))  # stable roots anywhere on the scan
+    lim = jnp.where(flex, jp.theta_max, jp.theta_min)
+    at_limit = ~any_cross
+    cst = lax.stop_gradient
+    out = dict(at_limit=at_limit, flex=flex, multiple=n_stable > 1, guess=None, residual=None)
+    if method == "bracket":
+        theta, res = root_scalar_with_info(NET_MOMENT[variant], args, a_, b_, 0.5 * (a_ + b_), n_iter,
+                                           "chandrupatla", f_ends=(fa, fb))
+        return dict(out, theta=jnp.where(at_limit, lim, theta), residual=jnp.where(at_limit, jnp.abs(side[-1]), res))
     # increasing-θ orientation: f(lo) >= 0 >= f(hi) for a stable root
     lo, hi = jnp.minimum(a_, b_), jnp.maximum(a_, b_)
     x0 = jnp.clip(a_ - fa * (b_ - a_) / jnp.where(fb != fa, fb - fa, 1.0), lo, hi)  # regula falsi
-    n_stable = jnp.sum((mg[:-1] > 0.0) & (mg[1:] <= 0.0))  # stable roots anywhere on the scan
-    cst = lax.stop_gradient
     # the first step solves the muscles cold (or from the scan); the others start from the previous
     # step's l_if.  Without a crossing the polish is pinned at the limit.
-    lim = jnp.where(flex, jp.theta_max, jp.theta_min)
-    at_limit = ~any_cross
     x0, lo, hi = (jnp.where(at_limit, lim, v) for v in (x0, lo, hi))
     x, lo, hi = cst(x0), cst(lo), cst(hi)
     guess = None
@@ -141,15 +153,14 @@ def release_solve(params, e_a, u_h, M_e, grid, mg, variant, n_scan, n_polish, li
         w = (x0 - a_) / jnp.where(b_ != a_, b_ - a_, 1.0)
         guess = cst(jnp.where(at_limit, side_lif[:, -1], side_lif[:, j] + w * (side_lif[:, j + 1] - side_lif[:, j])))
     cargs = tuple(cst(v) for v in (params, e_a, u_h, M_e))
-    if n_polish > 0:
+    if n_iter > 0:
         x, lo, hi, guess = _polish_step(*cargs, variant, x, lo, hi, guess)
-        x, lo, hi, guess = lax.fori_loop(1, n_polish, lambda _, st: _polish_step(*cargs, variant, *st),
+        x, lo, hi, guess = lax.fori_loop(1, n_iter, lambda _, st: _polish_step(*cargs, variant, *st),
                                          (x, lo, hi, guess))
     x = jnp.where(at_limit, lim, x)
     theta = implicit_root(NET_MOMENT[variant], x, args)
     theta = jnp.where(at_limit, cst(lim), theta)
-    return dict(theta=theta, at_limit=at_limit, flex=flex, multiple=n_stable > 1,
-                guess=None if guess is None else cst(guess))
+    return dict(out, theta=theta, guess=None if guess is None else cst(guess))
 
 
 def limit_status(at_limit, flex, converged, finite):
@@ -159,30 +170,34 @@ def limit_status(at_limit, flex, converged, finite):
     return jnp.where(finite, status, FAILED).astype(jnp.int32)
 
 
-def release_equilibrium(params, e_a, u_h, M_e=0.0, variant="full", n_scan: int = 24, n_polish: int = 3,
-                        tol: float | None = None):
+def release_equilibrium(params, e_a, u_h, M_e=0.0, variant="full", n_scan: int = 24, n_iter: int = 16,
+                        tol: float | None = None, method: str = "bracket"):
     """Stable equilibrium angle reached on release from θ = 0, for one co-activation.
 
     Args:
         params: unbatched :class:`~wristjax.params.Params`.
         e_a: (M,) FES excitation per muscle; u_h: (M,) descending drive; M_e: external
             moment [N·m]; variant: "full", "simplified" or "no_muscle".
-        n_scan: scan cells between 0 and each limit; n_polish: Newton steps (static ints).
+        n_scan: scan cells between 0 and each limit; n_iter: refinement iterations (static ints).
         tol: residual [N·m] below which the root counts as converged (default :func:`default_tol`).
+        method: "bracket" (default: derivative-free, quick to compile inside simulations) or
+            "newton" (as the maps; use n_iter = 3), see :func:`release_solve`.
 
     Returns:
         (theta [rad], |residual| [N·m], status int) - differentiable in theta through the
         implicit function theorem.  At a limit, theta is the limit and residual the
         unbalanced net moment there.
     """
+    if method not in ("bracket", "newton"):
+        raise ValueError(f"method must be 'bracket' or 'newton', got {method!r}")
     f = NET_MOMENT[variant]
     dtype = dtype_of(params)
     args = (params, e_a, u_h, jnp.asarray(M_e, dtype=dtype))
     grid = scan_grid(params, n_scan)
-    mg = jax.vmap(lambda th: f(th, lax.stop_gradient(args)))(grid)
-    sol = release_solve(params, e_a, u_h, args[3], grid, mg, variant, n_scan, n_polish)
+    mg = jax.vmap(lambda th: f(th, args))(grid)
+    sol = release_solve(params, e_a, u_h, args[3], grid, mg, variant, n_scan, n_iter, method=method)
     theta = sol["theta"]
-    res = lax.stop_gradient(jnp.abs(f(theta, args)))
+    res = sol["residual"] if method == "bracket" else lax.stop_gradient(jnp.abs(f(theta, args)))
     tol = default_tol(dtype) if tol is None else tol
     ok = jnp.isfinite(theta) & jnp.isfinite(res)
     status = limit_status(sol["at_limit"], sol["flex"], res <= tol, ok)

@@ -113,21 +113,31 @@ def simulate_point(params: Params, *, e_af, e_ae, amplitude, frequency, variant:
                   n_buffer=n_buffer(params, dt))
 
 
+@partial(jax.jit, static_argnames=("variant", "duration", "dt", "save_every", "n_buffer", "batch_size"))
+def _run_batch(params, xs, t_start, *, variant, duration, dt, save_every, n_buffer, batch_size):
+    def g(x):
+        return tremor_point(params, *x, t_start, variant=variant, duration=duration, dt=dt, save_every=save_every,
+                            n_buffer=n_buffer)
+
+    if batch_size is None or batch_size >= xs[0].shape[0]:
+        return jax.vmap(g)(xs)
+    return jax.lax.map(g, xs, batch_size=int(batch_size))
+
+
 def batched_points(params, variant, e_af, e_ae, amp, freq, k_c, t_start, *, duration, dt, save_every,
-                    batch_size=None):
-    """All points of a flat batch in one compiled call (lax.map over vmapped chunks)."""
+                   batch_size=None):
+    """All points of a flat batch in one compiled call (lax.map over vmapped chunks of ``batch_size``).
+
+    Args:
+        params; variant; e_af, e_ae, amp [N·m], freq [Hz], k_c [N·m/rad]: (B,) arrays; t_start [s];
+        duration, dt [s], save_every, batch_size: static.
+
+    Returns:
+        (TremorMetrics of (B,) arrays, ok (B,), status (B,)) - see :func:`tremor_point`.  The compiled
+        call is cached: a second batch of the same size and options does not compile again.
+    """
     dtype = jnp.result_type(params.joint.J)
     xs = tuple(jnp.asarray(np.asarray(v, float), dtype) for v in (e_af, e_ae, amp, freq, k_c))
-    nb = n_buffer(params, dt)
-    fn = partial(tremor_point, variant=variant, duration=float(duration), dt=float(dt), save_every=int(save_every),
-                 n_buffer=nb)
-    ts = jnp.asarray(t_start, dtype)
-
-    @jax.jit
-    def run(p, xs):
-        g = lambda x: fn(p, *x, ts)  # noqa: E731
-        if batch_size is None or batch_size >= xs[0].shape[0]:
-            return jax.vmap(g)(xs)
-        return jax.lax.map(g, xs, batch_size=int(batch_size))
-
-    return run(params, xs)
+    return _run_batch(params, xs, jnp.asarray(t_start, dtype), variant=variant, duration=float(duration),
+                      dt=float(dt), save_every=int(save_every), n_buffer=n_buffer(params, dt),
+                      batch_size=None if batch_size is None else int(batch_size))
