@@ -128,8 +128,10 @@ def test_moment_arm_is_minus_dLdtheta(name):
     dL = jax.vmap(jax.grad(G.mt_length), in_axes=(0, None))(th, coef)
     np.testing.assert_allclose(G.moment_arm(th, coef), -dL, rtol=1e-12, atol=1e-16)
     h = 1e-5
-    fd = -(G.mt_length(th + h, coef) - G.mt_length(th - h, coef)) / (2 * h)
-    np.testing.assert_allclose(G.moment_arm(th, coef), fd, atol=1e-10)
+    # (interior points: at ±1.22 rad L_MT is only C¹, the FD straddles the start of its linear continuation)
+    ti = th[1:-1]
+    fd = -(G.mt_length(ti + h, coef) - G.mt_length(ti - h, coef)) / (2 * h)
+    np.testing.assert_allclose(G.moment_arm(ti, coef), fd, atol=1e-10)
     dr = jax.vmap(jax.grad(G.moment_arm), in_axes=(0, None))(th, coef)
     np.testing.assert_allclose(G.moment_arm_slope(th, coef), dr, rtol=1e-12, atol=1e-15)
 
@@ -152,3 +154,31 @@ def test_geometry_matches_dossier_samples(name):
     np.testing.assert_allclose(np.asarray(G.mt_length(th, coef)) * 1e3, L_mm, atol=0.6)
     np.testing.assert_allclose(np.asarray(G.moment_arm(th, coef)) * 1e3, r_mm, atol=1.5)
     assert np.sign(float(G.moment_arm(0.0, coef))) == (1 if MUSCLES[name]["role"] == "flexor" else -1)
+
+
+# ------------------------------------------------ geometry beyond the fit's range (MODEL.md §5)
+@pytest.mark.parametrize("name", list(MUSCLES))
+def test_geometry_continues_linearly_beyond_the_fit_range(name):
+    """Outside ±1.22 rad L_MT is the tangent line at the range end: r constant, dr/dθ = 0, C¹ at the ends."""
+    coef = jnp.asarray(MUSCLES[name]["lmt_coef"])
+    lo, hi = G.FIT_RANGE
+    for end, side in ((hi, 1.0), (lo, -1.0)):
+        th = end + side * jnp.linspace(1e-6, 3.0, 25)
+        r_end = float(G.moment_arm(end, coef))
+        np.testing.assert_allclose(G.moment_arm(th, coef), r_end, rtol=1e-15)
+        np.testing.assert_array_equal(G.moment_arm_slope(th, coef), 0.0)
+        L_end = float(G.mt_length(end, coef))
+        np.testing.assert_allclose(G.mt_length(th, coef), L_end - r_end * (th - end), rtol=1e-13)
+        # the autodiff moment arm agrees outside and on both sides of the end (C¹ continuity)
+        dL = jax.vmap(jax.grad(G.mt_length), in_axes=(0, None))(th, coef)
+        np.testing.assert_allclose(-dL, r_end, rtol=1e-13)
+        eps = 1e-9
+        inside, outside = end - side * eps, end + side * eps
+        # across the end (2e-9 rad apart) L_MT moves by 2e-9 |r| and r by ~1e-9 |dr/dθ|: no jump in either
+        dL_jump = abs(float(G.mt_length(outside, coef)) - float(G.mt_length(inside, coef)))
+        assert dL_jump <= 2 * eps * abs(r_end) * (1 + 1e-3) + 1e-16
+        dr_jump = abs(float(G.moment_arm(outside, coef)) - float(G.moment_arm(inside, coef)))
+        assert dr_jump <= 2 * eps * abs(float(G.moment_arm_slope(end, coef))) + 1e-15
+        # at the end itself the derivatives are the polynomial's (as before the continuation)
+        assert float(jax.grad(G.moment_arm)(end, coef)) == pytest.approx(float(G.moment_arm_slope(end, coef)),
+                                                                          rel=1e-12)

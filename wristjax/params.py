@@ -33,6 +33,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .geometry import FIT_RANGE
+
 __all__ = [
     "MuscleParams",
     "JointParams",
@@ -212,9 +214,9 @@ PARAMETER_TABLE: list[dict[str, Any]] = [
          meaning="forearm orientation: 0 = pronated (gravity flexes), π/2 = neutral, π = supinated"),
     dict(name="elevation", group="joint", default=0.0, unit="rad", confidence="ASSUMED",
          source="MODEL.md §5", meaning="forearm elevation above horizontal (φ in M_g = m g d cos(θ+φ))"),
-    dict(name="theta_min", group="joint", default=-1.22, unit="rad", confidence="EXACT",
+    dict(name="theta_min", group="joint", default=FIT_RANGE[0], unit="rad", confidence="EXACT",
          source="OpenSim model coordinate range (dossier §10)", meaning="extension limit of the valid range"),
-    dict(name="theta_max", group="joint", default=1.22, unit="rad", confidence="EXACT",
+    dict(name="theta_max", group="joint", default=FIT_RANGE[1], unit="rad", confidence="EXACT",
          source="OpenSim model coordinate range (dossier §10)", meaning="flexion limit of the valid range"),
 ]
 
