@@ -48,7 +48,7 @@ __all__ = [
     "passive_moment_np", "gravity_moment_np",
     "spindle_static_strain_np", "steady_state_np",
     "net_moment_np", "muscle_moments_np", "equilibrium_np", "stiffness_fd_np",
-    "solve_velocity_np", "InputsNP", "rhs_np", "initial_state_np", "simulate_np",
+    "solve_velocity_np", "InputsNP", "rhs_np", "initial_state_np", "simulate_np", "simulate_delayed_np",
 ]
 
 _XTOL = 1e-14
@@ -142,14 +142,30 @@ def F_se(eps, se_sh, eps0):
 # ---------------------------------------------------------------------------------------
 # geometry and joint
 # ---------------------------------------------------------------------------------------
-def mt_length_np(theta, coef):
-    """L_MT(θ) = Σ c_k θ^k [m]."""
+#: θ range [rad] of the L_MT fits; outside it L_MT continues linearly (C¹), MODEL.md §5.
+FIT_LO, FIT_HI = -1.22, 1.22
+
+
+def _poly_np(theta, coef):
     return sum(c * theta ** k for k, c in enumerate(coef))
 
 
+def _dpoly_np(theta, coef):
+    return sum(k * c * theta ** (k - 1) for k, c in enumerate(coef) if k > 0)
+
+
+def mt_length_np(theta, coef):
+    """L_MT(θ) = Σ c_k θ^k [m] on [FIT_LO, FIT_HI]; beyond, the tangent line at the range end."""
+    if theta > FIT_HI:
+        return _poly_np(FIT_HI, coef) + _dpoly_np(FIT_HI, coef) * (theta - FIT_HI)
+    if theta < FIT_LO:
+        return _poly_np(FIT_LO, coef) + _dpoly_np(FIT_LO, coef) * (theta - FIT_LO)
+    return _poly_np(theta, coef)
+
+
 def moment_arm_np(theta, coef):
-    """r(θ) = -dL_MT/dθ [m]."""
-    return -sum(k * c * theta ** (k - 1) for k, c in enumerate(coef) if k > 0)
+    """r(θ) = -dL_MT/dθ [m] (the range-end value beyond the fit's range)."""
+    return -_dpoly_np(min(max(theta, FIT_LO), FIT_HI), coef)
 
 
 def passive_moment_np(theta, omega, j):
@@ -389,7 +405,7 @@ class InputsNP:
                 float(_sig(self.M_e)(t)))
 
 
-def rhs_np(t, y, P, inputs: InputsNP, variant="full", reflex="off"):
+def rhs_np(t, y, P, inputs: InputsNP, variant="full", reflex="off", u_rf_in=None, spindle_out=None):
     """Delay-free right-hand side dy/dt of the wrist ODE, for ``scipy.integrate.solve_ivp``.
 
     y = [θ, ω, e_n(M), a(M), l_m(M), l_if(M), a_if(M)].  Eq. (1) for the joint; eq. (10)
@@ -400,8 +416,11 @@ def rhs_np(t, y, P, inputs: InputsNP, variant="full", reflex="off"):
 
     Args:
         t [s]; y state; P from :func:`numpy_params`; inputs :class:`InputsNP`;
-        variant "full" | "simplified" | "no_muscle"; reflex "off" (u_rf = 0) or
-        "undelayed" (u_rf = max(k_rfs ε⁺ + k_rfd ε̇⁺, 0) without delay).
+        variant "full" | "simplified" | "no_muscle"; reflex "off" (u_rf = 0),
+        "undelayed" (u_rf = max(k_rfs ε⁺ + k_rfd ε̇⁺, 0) without delay) or "delayed"
+        (u_rf = ``u_rf_in[i]``, the delayed spindle output supplied by the caller:
+        :func:`simulate_delayed_np`); ``spindle_out``: optional list, filled with each
+        muscle's undelayed spindle output max(k_rfs ε⁺ + k_rfd ε̇⁺, 0) at (t, y).
     """
     ms, j = P["muscles"], P["joint"]
     M = len(ms)
@@ -427,11 +446,18 @@ def rhs_np(t, y, P, inputs: InputsNP, variant="full", reflex="off"):
             A_if = a_if * f_l(l_if, a_if, m)
             v_if = solve_velocity_np(A_if, Fs - F_pe(l_if, m), m["d_if"], v_max_of(a_if, m["v_vm_if"], m["v_rat"]),
                                      m)
-            if reflex == "undelayed" and eps_if > 0.0:
+            u_now = 0.0
+            if eps_if > 0.0:
                 deps = (v_m - (1.0 - phi) * v_if) / phi
-                u_rf = max(m["k_rfs"] * eps_if + m["k_rfd"] * deps, 0.0)
-            elif reflex not in ("off", "undelayed"):
-                raise ValueError(f"reflex must be 'off' or 'undelayed', got {reflex!r}")
+                u_now = max(m["k_rfs"] * eps_if + m["k_rfd"] * deps, 0.0)
+            if spindle_out is not None:
+                spindle_out.append(u_now)
+            if reflex == "undelayed":
+                u_rf = u_now
+            elif reflex == "delayed":
+                u_rf = float(u_rf_in[i])
+            elif reflex != "off":
+                raise ValueError(f"reflex must be 'off', 'undelayed' or 'delayed', got {reflex!r}")
             dy[2 + 2 * M + i] = v_m
             dy[2 + 3 * M + i] = v_if
         elif variant in ("simplified", "no_muscle"):
@@ -459,7 +485,9 @@ def initial_state_np(theta0, P, inputs: InputsNP, variant="full", reflex="off"):
     """Initial state at rest at θ0 with muscles at steady state for the t = 0 inputs.
 
     With ``reflex="off"`` the steady state is computed with k_rfs = 0 (consistent with
-    the reflex-free ODE).  Returns y (2 + 5M,).
+    the reflex-free ODE).  A slack passive spindle (a_if = 0, l_m <= 1) rests with its
+    intrafusal CE at the optimum, l_if = 1 (MODEL.md §8); otherwise l_if follows from the
+    static sensory strain.  Returns y (2 + 5M,).
     """
     ms = P["muscles"]
     M = len(ms)
@@ -474,8 +502,12 @@ def initial_state_np(theta0, P, inputs: InputsNP, variant="full", reflex="off"):
         y[2 + M + i] = ss["a"]
         y[2 + 2 * M + i] = ss["l_m"]
         phi = m["phi_if"]
-        y[2 + 3 * M + i] = (ss["l_m"] - phi * (1.0 + ss["eps_if"])) / (1.0 - phi)
-        y[2 + 4 * M + i] = min(max(uh[i] + m["u_gamma"], 0.0), 1.0)
+        a_if = min(max(uh[i] + m["u_gamma"], 0.0), 1.0)
+        if a_if == 0.0 and ss["l_m"] <= 1.0:
+            y[2 + 3 * M + i] = 1.0
+        else:
+            y[2 + 3 * M + i] = (ss["l_m"] - phi * (1.0 + ss["eps_if"])) / (1.0 - phi)
+        y[2 + 4 * M + i] = a_if
     return y
 
 
@@ -492,3 +524,69 @@ def simulate_np(P, inputs: InputsNP, duration, theta0=0.0, variant="full", refle
     if not sol.success:
         raise RuntimeError(f"solve_ivp failed: {sol.message}")
     return sol
+
+
+def simulate_delayed_np(P, inputs: InputsNP, duration, theta0=0.0, *, breaks=(), method="LSODA", rtol=1e-9,
+                        atol=1e-11, t_eval=None, max_step=np.inf):
+    """The full model WITH the delayed stretch reflex (eq. (12), MODEL.md §4), by the method of steps.
+
+    The delay-differential equation is integrated in chunks no longer than the shortest reflex
+    delay, each with ``solve_ivp`` (dense output): inside a chunk every delayed time t - τ_i lies
+    in an earlier, finished chunk, so the delayed spindle output u_rf,i(t - τ_i) =
+    max(k_rfs ε⁺ + k_rfd ε̇⁺, 0) is evaluated exactly from that chunk's dense solution (ε̇ from
+    the right-hand side there).  Before t = 0 the history is the rest state, whose spindle output
+    is the static reflex k_rfs ε_if.  This is the continuous model; wristjax feeds each RK4 step's
+    average of u_rf into its delay line instead, which agrees to the integrator's order.
+
+    Args:
+        P: from :func:`numpy_params`; inputs: :class:`InputsNP` (callables of t allowed);
+        duration [s]; theta0 [rad]: initial angle, muscles at steady state (reflex on);
+        breaks: times [s] where an input jumps (chunks end there, so no step straddles one);
+        method, rtol, atol, max_step: passed to ``solve_ivp``; t_eval: output times [s].
+
+    Returns:
+        ``(t, y)``: t (N,) and the states (2 + 5M, N) at ``t_eval`` (default: every 1 ms).
+    """
+    ms = P["muscles"]
+    M = len(ms)
+    tau = np.array([m["tau_d"] for m in ms])
+    y0 = initial_state_np(theta0, P, inputs, "full", reflex="delayed")
+    u_hist0 = []
+    uh, e_af, e_ae, _ = inputs.at(0.0, M)
+    for i, m in enumerate(ms):
+        e_a = e_af if m["channel"] == 0 else e_ae
+        u_hist0.append(steady_state_np(theta0, e_a, uh[i], m, "full")["u_rf"])
+    chunks = []  # (t0, t1, dense solution)
+
+    def spindle_at(s):
+        if s <= 0.0:
+            return np.array(u_hist0)
+        for t0, t1, sol in reversed(chunks):
+            # the solver may probe a little past its chunk's end: the last chunk's dense output
+            # extends there (its accepted steps never go beyond)
+            if t0 <= s and (s <= t1 or t1 == chunks[-1][1]):
+                out = []
+                rhs_np(s, sol(s), P, inputs, "full", "off", spindle_out=out)
+                return np.array(out)
+        raise RuntimeError(f"delayed time {s} not in the computed history")
+
+    def rhs(t, y):
+        u_del = np.array([spindle_at(t - tau[i])[i] for i in range(M)])
+        return rhs_np(t, y, P, inputs, "full", "delayed", u_rf_in=u_del)
+
+    stops = sorted({float(b) for b in breaks if 0.0 < b < duration} | {float(duration)})
+    t, y = 0.0, y0
+    h = float(np.min(tau))
+    while t < duration - 1e-15:
+        t1 = min(t + h, next(b for b in stops if b > t + 1e-15))
+        sol = solve_ivp(rhs, (t, t1), y, method=method, rtol=rtol, atol=atol, dense_output=True,
+                        max_step=max_step)
+        if not sol.success:
+            raise RuntimeError(f"solve_ivp failed at t = {t}: {sol.message}")
+        chunks.append((t, t1, sol.sol))
+        t, y = t1, sol.y[:, -1]
+    t_eval = np.arange(0.0, duration + 1e-12, 1e-3) if t_eval is None else np.asarray(t_eval, float)
+    out = np.empty((len(y0), len(t_eval)))
+    for k, s in enumerate(t_eval):
+        out[:, k] = y0 if s <= 0.0 else next(c[2] for c in chunks if c[0] <= s <= c[1])(s)
+    return t_eval, out

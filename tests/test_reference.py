@@ -137,3 +137,60 @@ def test_short_simulation_matches_solve_ivp():
     assert np.abs(np.asarray(tr.theta)).max() > 0.05  # the drive moves the wrist
     np.testing.assert_allclose(sol.y[0], np.asarray(tr.theta), atol=1e-7)
     np.testing.assert_allclose(sol.y[1], np.asarray(tr.omega), atol=1e-5)
+
+
+# ------------------------------------------------------------ the delayed stretch reflex (MODEL.md §4/§8)
+def _delayed_pair(p, e_af, e_ae, A, f, duration, save_every=5):
+    """wristjax (RK4, ring buffer, default dt) and the reference's method of steps, from the same rest state."""
+    P = R.numpy_params(p)
+    tr = wj.simulate(p, wj.make_inputs(3, e_af=e_af, e_ae=e_ae, M_e=wj.sinusoid(A, f)), duration=duration,
+                     save_every=save_every)
+    _, y = R.simulate_delayed_np(P, R.InputsNP(e_af=e_af, e_ae=e_ae, M_e=lambda t: A * math.sin(2 * math.pi * f * t)),
+                                 duration, float(tr.theta[0]), t_eval=np.asarray(tr.t), rtol=1e-10, atol=1e-12)
+    return tr, y
+
+
+def test_delayed_reflex_simulation_from_rest_matches_the_reference():
+    """No FES, a 5 Hz tremor: ECRB (l_m ≈ 0.98 at rest) is stretched past its threshold and fires; FCR and
+    ECRL rest slack at l_if = 1 and stay silent.  wristjax agrees with the reference's delay equation to
+    the integrator's accuracy (measured 3.0e-5 rad / 4.5e-4 rad/s at dt = 0.2 ms over 0.6 s, 1.6e-5 at
+    0.1 ms, 9e-7 at 0.05 ms: it converges to the reference)."""
+    tr, y = _delayed_pair(wj.default_params(), 0.0, 0.0, 0.05, 5.0, 0.4)
+    u = np.asarray(tr.u_rf)
+    assert u[:, 2].max() > 0.1 and u[:, :2].max() == 0.0  # the reflex is exercised, by ECRB only
+    np.testing.assert_array_equal(y[2 + 3 * 3:2 + 3 * 3 + 2, 0], 1.0)  # the reference rests FCR, ECRL at l_if = 1
+    np.testing.assert_allclose(y[0], np.asarray(tr.theta), atol=1e-4)
+    np.testing.assert_allclose(y[1], np.asarray(tr.omega), atol=2e-3)
+
+
+@pytest.mark.slow  # ~40 s: 2.5 s and 6 s of the delay equation in the reference
+def test_fig5_and_fig3_type_rates_match_the_reference_with_the_reflex_on():
+    """The Fig. 5 point (full model, 0.2 N·m at 5 Hz on C0 at e_af = 0.2) and a Fig. 3-type recording
+    (5 Hz extensor excitation bursts, co-contraction from 3 s, sampled at 100 Hz): θ amplitude and the
+    angular rate agree with the independent delayed-reflex reference (which integrates with breaks at
+    the input switches: this is what caught the held-input error fixed in ``simulate._RK4_C_INPUT``)."""
+    p = wj.default_params()
+    tr, y = _delayed_pair(p, 0.2, 0.1353, 0.2, 5.0, 2.5)
+    t = np.asarray(tr.t)
+    a_jax = float(wj.harmonic_fit(tr.theta, tr.t, 5.0, t_start=1.0)[0])
+    a_ref = float(wj.harmonic_fit(jnp.asarray(y[0]), tr.t, 5.0, t_start=1.0)[0])
+    assert a_jax == pytest.approx(a_ref, rel=1e-4)
+    np.testing.assert_allclose(y[1], np.asarray(tr.omega), atol=1e-4)
+    # Fig. 3-type recording, excitation form of the protocol (held at 100 Hz as a recording's columns)
+    fs, dur = 100.0, 6.0
+    ts = np.arange(int(dur * fs) + 1) / fs
+    burst = (np.mod(ts * 5.0 + 1e-9, 1.0) < 0.5).astype(float)
+    cc = (ts >= 3.0 - 1e-12).astype(float)
+    stim = {"excitation_flexor": 0.38 * cc, "excitation_extensor": np.clip(0.13 * burst + 0.28 * cc, 0, 1)}
+    inp = wj.recording.recording_inputs(3, stim, ts)
+    tr = wj.simulate(p, inp, duration=dur, save_every=50)
+    hold = lambda col: (lambda s: float(col[min(int(math.floor(s * fs + 1e-9)), len(col) - 1)]))  # noqa: E731
+    breaks = ts[1:][np.diff(stim["excitation_extensor"]) != 0]
+    _, y = R.simulate_delayed_np(R.numpy_params(p), R.InputsNP(e_af=hold(stim["excitation_flexor"]),
+                                                              e_ae=hold(stim["excitation_extensor"])),
+                                 dur, float(tr.theta[0]), breaks=breaks, t_eval=np.asarray(tr.t), rtol=1e-10,
+                                 atol=1e-12)
+    om = np.asarray(tr.omega)
+    assert np.std(om[np.asarray(tr.t) < 3.0]) > 0.3  # the bursts make a tremor
+    # measured: 9.4e-5 rad/s rms (4.5e-5 at dt = 0.1 ms) on a rate of 1.5 rad/s rms
+    assert np.sqrt(np.mean((y[1] - om) ** 2)) < 2e-4

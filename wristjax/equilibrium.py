@@ -230,7 +230,7 @@ def _net_terms(params, theta, ss, M_e):
 def _ss_and_slope(params, theta, e_a, u_h, M_e, variant, guess=None):
     """Steady states at θ and their total θ-derivatives (one jvp), plus net moment and slope.
 
-    ``guess``: optional (M,) warm start for the muscles' solves (their l_if at a nearby θ).
+    ``guess``: optional (M,) warm start for the muscles' solves (their ``x_warm`` at a nearby θ).
     """
 
     def fn(th):
@@ -308,7 +308,7 @@ def _finish_point(params, e_a, u_h, M_e, grid, mg, variant, n_scan, n_polish, to
         ok = (dfx < 0.0) & (xn >= lo) & (xn <= hi) & jnp.isfinite(xn)
         xn = jnp.where(ok, xn, 0.5 * (lo + hi))
         xn = jnp.where(fx == 0.0, x, xn)
-        return xn, lo, hi, ss["l_if"]
+        return xn, lo, hi, ss["x_warm"]
 
     # the first step solves the muscles cold; the others start from the previous step's l_if.
     # Without a crossing the polish is pinned at the limit (so its warm start is the limit's state).
@@ -520,7 +520,7 @@ def _muscle_tables(params, levels, grid, u_h, variant):
     def one_muscle(mp, uh):
         def at(e, th):
             ss = steady_state(th, e, uh, mp, variant)
-            return ss["moment"], ss["l_if"]
+            return ss["moment"], ss["x_warm"]
 
         return jax.vmap(lambda e: jax.vmap(lambda th: at(e, th))(grid))(levels)
 

@@ -184,6 +184,20 @@ def _spindle_from_lif(l_if, a_if, mp):
     return l_m, eps_if
 
 
+def _rest_intrafusal_length(l_if_taut, a_if):
+    """Rest intrafusal length of a spindle whose balance is solved in the taut-parametrisation.
+
+    The steady-state solve parametrises the fibre length by the intrafusal length at which the
+    sensory region is just taut (``l_if_taut``: l_m = (1 - φ) l_if + φ (1 + ε_if)).  A passive
+    spindle (a_if = 0) that is slack, l_m <= 1 (equivalently ``l_if_taut <= 1``), is in balance
+    for every l_if in [l_if_taut, 1]; MODEL.md §8 takes the intrafusal CE at its optimum,
+    l_if = 1, so the spindle is silent at rest and stays silent until the fibre is stretched
+    past l_m = 1.  A taut spindle (l_m > 1, or a_if > 0: fusimotor drive) has a unique rest
+    state, returned unchanged.
+    """
+    return jnp.where(a_if <= 0.0, jnp.maximum(l_if_taut, 1.0), l_if_taut)
+
+
 def _static_activation(eps_if, e_a, u_h, mp):
     u_rf = jnp.maximum(mp.k_rfs * eps_if, 0.0)
     return jnp.clip(u_h + u_rf + e_a, 0.0, 1.0), u_rf
@@ -218,9 +232,12 @@ def steady_state(theta, e_a, u_h, mp, variant: str = "full", guess=None):
             accuracy, never a wrong bracket).
 
     Returns:
-        dict with ``l_m``, ``l_if``, ``a``, ``a_if``, ``e_n``, ``eps_if``, ``u_rf``,
+        dict with ``l_m``, ``l_if`` (the rest intrafusal length: 1 for a slack passive
+        spindle, MODEL.md §8), ``a``, ``a_if``, ``e_n``, ``eps_if``, ``u_rf``,
         ``eps_t`` (tendon strain), ``F_norm`` (force / F0), ``F`` [N], ``r`` [m],
-        ``moment`` [N·m] (signed, + = flexing) and ``residual`` (force balance / F0).
+        ``moment`` [N·m] (signed, + = flexing), ``residual`` (force balance / F0) and
+        ``x_warm`` (the solve's coordinate, the intrafusal length at which the sensory region
+        is just taut; pass it as ``guess`` to warm-start a nearby solve).
     """
     a_if = jnp.clip(u_h + mp.u_gamma, 0.0, 1.0)
     r = moment_arm(theta, mp.lmt_coef)
@@ -264,6 +281,8 @@ def steady_state(theta, e_a, u_h, mp, variant: str = "full", guess=None):
         l_m, eps_if = _spindle_from_lif(l_if, a_if, mp)
         a, u_rf = _static_activation(eps_if, e_a, u_h, mp)
         eps_t = tendon_strain(l_m, theta, mp)
+        x_warm = l_if
+        l_if = _rest_intrafusal_length(l_if, a_if)
         F_norm = tendon_force(eps_t, mp.se_sh, mp.eps0_se)
         residual = F_norm - a * force_length(l_m, a, mp.l_sh, mp.l_oo, mp.l_shft) - passive_force(
             l_m, mp.pe_sh, mp.pe_xm)
@@ -277,7 +296,8 @@ def steady_state(theta, e_a, u_h, mp, variant: str = "full", guess=None):
         residual = jnp.zeros_like(theta)
         if variant == "no_muscle":
             F_norm = jnp.zeros_like(F_norm)
-        l_if = (l_m - mp.phi_if * (1.0 + eps_if)) / (1.0 - mp.phi_if)
+        x_warm = (l_m - mp.phi_if * (1.0 + eps_if)) / (1.0 - mp.phi_if)
+        l_if = _rest_intrafusal_length(x_warm, a_if)
     F = mp.F0 * F_norm
     return dict(l_m=l_m, l_if=l_if, a=a, a_if=a_if, e_n=u_h + u_rf, eps_if=eps_if, u_rf=u_rf,
-                eps_t=eps_t, F_norm=F_norm, F=F, r=r, moment=F * r, residual=residual)
+                eps_t=eps_t, F_norm=F_norm, F=F, r=r, moment=F * r, residual=residual, x_warm=x_warm)
