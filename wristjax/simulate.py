@@ -142,6 +142,13 @@ def initial_state(params: Params, inputs: Inputs, *, variant: str = "full", thet
 
 
 _RK4_A = np.array([0.0, 0.5, 0.5, 1.0])  # stage offsets (c_i = a_i for classical RK4)
+# The inputs of the last stage are read just inside the step (at t + (1 - 2^-20) dt): a held input
+# (a recording's columns, a gate) that switches exactly at the end of a step belongs to the NEXT
+# step; read at t + dt it leaked one stage of the new value into the old step, an O(dt) error per
+# switch (a first-order error of 2e-3 rad/s rms at dt = 0.2 ms on a bursting FES recording, against
+# the reference's delay equation integrated with breaks at the switches).  For continuous inputs
+# the shift is a relative 1e-6 of a step: far below RK4's own error.
+_RK4_C_INPUT = np.array([0.0, 0.5, 0.5, 1.0 - 2.0 ** -20])
 _RK4_B = np.array([1.0, 2.0, 2.0, 1.0]) / 6.0
 
 
@@ -158,15 +165,15 @@ def _rk4_step(params, inputs, variant, y, t, dt, e_pulse, u_rf_del):
 
     def stage(carry, cb):
         acc, k_prev, e_acc = carry
-        c, b = cb[0], cb[1]
+        c, b, c_in = cb[0], cb[1], cb[2]
         yy = {n: y[n] + c * dt * k_prev[n] for n in _CONT}
-        u_h, e_dir, M_e = _muscle_inputs(params, inputs, t + c * dt)
+        u_h, e_dir, M_e = _muscle_inputs(params, inputs, t + c_in * dt)
         k, aux = state_rates(params, yy, u_h, e_dir + e_pulse, M_e, u_rf_del, variant)
         acc = {n: acc[n] + b * k[n] for n in _CONT}
         return (acc, k, e_acc + b * jnp.maximum(aux["eps_if"], 0.0)), None
 
     zero = {n: jnp.zeros_like(y[n]) for n in _CONT}
-    cb = jnp.stack([jnp.asarray(_RK4_A, y["theta"].dtype), jnp.asarray(_RK4_B, y["theta"].dtype)], 1)
+    cb = jnp.stack([jnp.asarray(v, y["theta"].dtype) for v in (_RK4_A, _RK4_B, _RK4_C_INPUT)], 1)
     (acc, _, e_avg), _ = lax.scan(stage, (zero, zero, jnp.zeros_like(y["a"])), cb)
     y_new = {n: y[n] + dt * acc[n] for n in _CONT}
     if variant != "full":
