@@ -237,7 +237,7 @@ def _muscle_tables(params, levels, grid, u_h, variant):
     def one_muscle(mp, uh):
         def at(e, th):
             ss = steady_state(th, e, uh, mp, variant)
-            return ss["moment"], ss["l_if"]
+            return ss["moment"], ss["x_warm"]
 
         return jax.vmap(lambda e: jax.vmap(lambda th: at(e, th))(grid))(levels)
 

@@ -104,7 +104,7 @@ def _polish_step(params, e_a, u_h, M_e, variant, x, lo, hi, guess):
     ok = (dfx < 0.0) & (xn >= lo) & (xn <= hi) & jnp.isfinite(xn)
     xn = jnp.where(ok, xn, 0.5 * (lo + hi))
     xn = jnp.where(fx == 0.0, x, xn)
-    return xn, lo, hi, ss["l_if"]
+    return xn, lo, hi, ss["x_warm"]
 
 
 def release_solve(params, e_a, u_h, M_e, grid, mg, variant, n_scan, n_iter, lif_grid=None, method="newton"):
@@ -144,7 +144,7 @@ def release_solve(params, e_a, u_h, M_e, grid, mg, variant, n_scan, n_iter, lif_
     lo, hi = jnp.minimum(a_, b_), jnp.maximum(a_, b_)
     x0 = jnp.clip(a_ - fa * (b_ - a_) / jnp.where(fb != fa, fb - fa, 1.0), lo, hi)  # regula falsi
     # the first step solves the muscles cold (or from the scan); the others start from the previous
-    # step's l_if.  Without a crossing the polish is pinned at the limit.
+    # step's x_warm.  Without a crossing the polish is pinned at the limit.
     x0, lo, hi = (jnp.where(at_limit, lim, v) for v in (x0, lo, hi))
     x, lo, hi = cst(x0), cst(lo), cst(hi)
     guess = None

@@ -33,7 +33,7 @@ def net_terms(params, theta, ss, M_e):
 def settled_slope(params, theta, e_a, u_h, M_e, variant, guess=None):
     """Steady states at θ and their total θ-derivatives (one jvp), plus net moment and its slope.
 
-    ``guess``: optional (M,) warm start for the muscles' solves (their l_if at a nearby θ).
+    ``guess``: optional (M,) warm start for the muscles' solves (their ``x_warm`` at a nearby θ).
 
     Returns:
         (ss dict of (M,), dss (their d/dθ), net [N·m], dnet [N·m/rad]).
