@@ -98,7 +98,7 @@ def constant(value, dim: int = 1) -> Signal:
     """Constant signal; ``value`` scalar or shape (dim,)."""
     off = _arr(value, dim)
     z = jnp.zeros((0, off.shape[-1]), off.dtype)
-    return Signal(off, z, z, z, z, jnp.zeros((), off.dtype), jnp.ones((), off.dtype))
+    return Signal(offset=off, amp=z, freq=z, phase=z, samples=z, t0=jnp.zeros((), off.dtype), dt_s=jnp.ones((), off.dtype))
 
 
 def sinusoid(amplitude, frequency, phase=0.0, offset=0.0, dim: int = 1) -> Signal:
@@ -115,7 +115,8 @@ def sum_of_sinusoids(amplitudes, frequencies, phases=None, offset=0.0, dim: int 
     ph = jnp.zeros_like(amps) if phases is None else jnp.broadcast_to(jnp.asarray(phases, amps.dtype).reshape(K, -1), (K, dim))
     off = _arr(offset, dim)
     z = jnp.zeros((0, dim), amps.dtype)
-    return Signal(off, amps, freqs, ph, z, jnp.zeros((), amps.dtype), jnp.ones((), amps.dtype))
+    return Signal(offset=off, amp=amps, freq=freqs, phase=ph, samples=z, t0=jnp.zeros((), amps.dtype),
+                  dt_s=jnp.ones((), amps.dtype))
 
 
 def sampled(t, values, *, hold: bool = False, extend: bool = True) -> Signal:
@@ -138,8 +139,8 @@ def sampled(t, values, *, hold: bool = False, extend: bool = True) -> Signal:
         raise ValueError("sampled: t must be strictly increasing and uniformly spaced")
     D = v.shape[1]
     z = jnp.zeros((0, D))
-    return Signal(jnp.zeros((D,)), z, z, z, jnp.asarray(v), jnp.asarray(t[0]), jnp.asarray(float(np.mean(d))),
-                  hold=hold, extend=extend)
+    return Signal(offset=jnp.zeros((D,)), amp=z, freq=z, phase=z, samples=jnp.asarray(v), t0=jnp.asarray(t[0]),
+                  dt_s=jnp.asarray(float(np.mean(d))), hold=hold, extend=extend)
 
 
 def as_signal(x, dim: int, name: str) -> Signal:
@@ -261,9 +262,9 @@ def _concat(a: Signal, b: Signal) -> Signal:
 
     src = a if a.samples.shape[0] else b
     return Signal(
-        jnp.concatenate([a.offset, b.offset]),
-        jnp.concatenate([pad(a.amp, K), pad(b.amp, K)], 1),
-        jnp.concatenate([pad(a.freq, K), pad(b.freq, K)], 1),
-        jnp.concatenate([pad(a.phase, K), pad(b.phase, K)], 1),
-        jnp.concatenate([padS(a, N), padS(b, N)], 1),
-        src.t0, src.dt_s, hold=src.hold, extend=src.extend)
+        offset=jnp.concatenate([a.offset, b.offset]),
+        amp=jnp.concatenate([pad(a.amp, K), pad(b.amp, K)], 1),
+        freq=jnp.concatenate([pad(a.freq, K), pad(b.freq, K)], 1),
+        phase=jnp.concatenate([pad(a.phase, K), pad(b.phase, K)], 1),
+        samples=jnp.concatenate([padS(a, N), padS(b, N)], 1),
+        t0=src.t0, dt_s=src.dt_s, hold=src.hold, extend=src.extend)

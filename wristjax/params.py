@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .geometry import FIT_RANGE
+from .physics.geometry import FIT_RANGE
 
 __all__ = [
     "MuscleParams",

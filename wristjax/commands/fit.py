@@ -13,6 +13,7 @@ import json
 from pathlib import Path
 
 from ._common import add_params_options, load_params_from_args, progress
+from ..trajectory import DEFAULT_DT
 
 
 def register(sub) -> None:
@@ -38,7 +39,7 @@ def register(sub) -> None:
     p.add_argument("--lr", type=float, default=0.02, help="Adam learning rate in log units (default: %(default)s)")
     p.add_argument("--restarts", type=int, default=1, help="random restarts, batched (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="seed of the restart perturbations (default: %(default)s)")
-    p.add_argument("--dt", type=float, default=2e-4, help="integration step [s] (default: %(default)s)")
+    p.add_argument("--dt", type=float, default=DEFAULT_DT, help="integration step [s] (default: %(default)s)")
     p.add_argument("--max-step", type=float, default=0.5,
                    help="lm: bound on one step's change of a log/logit coordinate or phase (default: %(default)s)")
     p.add_argument("--se-tol", type=float, default=0.01,

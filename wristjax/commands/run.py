@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 from ._common import add_params_options, load_params_from_args, progress
+from ..trajectory import DEFAULT_DT
 
 
 def _stage_maps(params, out: Path, args) -> list[str]:
@@ -28,7 +29,7 @@ def _stage_simulation(params, out: Path, args) -> list[str]:
     """Default tremor simulation of the three variants (θ(t) plot)."""
     from .simulate import run as run_sim  # noqa: PLC0415
 
-    ns = argparse.Namespace(**{**vars(args), "variant": "all", "duration": 2.0, "dt": 2e-4, "save_every": 5,
+    ns = argparse.Namespace(**{**vars(args), "variant": "all", "duration": 2.0, "dt": DEFAULT_DT, "save_every": 5,
                                "u_h": 0.0, "e_af": 0.2, "e_ae": 0.2, "fes_amplitude": None, "fes_width": 250e-6,
                                "fes_frequency": 40.0, "tremor_amplitude": 0.1, "tremor_frequency": 5.0,
                                "theta0": None, "out": out})

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from ._common import add_params_options, load_params_from_args, progress
+from ..trajectory import DEFAULT_DT
 
 
 def register(sub) -> None:
@@ -19,7 +20,7 @@ def register(sub) -> None:
     p.add_argument("--variant", default="all", choices=["full", "simplified", "no_muscle", "all"],
                    help="model variant; 'all' runs the three side by side (default: %(default)s)")
     p.add_argument("--duration", type=float, default=2.0, help="simulated time [s] (default: %(default)s)")
-    p.add_argument("--dt", type=float, default=2e-4,
+    p.add_argument("--dt", type=float, default=DEFAULT_DT,
                    help="integration step [s]; must divide the reflex delays (default: %(default)s)")
     p.add_argument("--save-every", type=int, default=5, help="keep every n-th step (default: %(default)s)")
     p.add_argument("--u-h", type=float, default=0.0, help="descending drive u_h for every muscle, in [0, 1]")
