@@ -178,6 +178,24 @@ def test_saltelli_sample_structure():
         ws.saltelli_sample(jax.random.PRNGKey(0), 1, 3)
 
 
+def test_sobol_sequence_matches_scipy_and_scrambling_keeps_the_net():
+    from scipy.stats import qmc
+
+    from wristjax.sensitivity.qmc import sobol_points
+
+    for d in (1, 3, 24, 64):  # unscrambled: SciPy's Sobol (same Joe-Kuo numbers, Gray-code order)
+        np.testing.assert_array_equal(sobol_points(256, d), qmc.Sobol(d, scramble=False).random(256))
+    X = sobol_points(1024, 8, seed=5)
+    assert np.all((X > 0) & (X < 1))
+    for j in range(8):  # a (0, 10, 1)-net in each dimension: one point in each interval of width 1/1024
+        assert np.bincount((X[:, j] * 1024).astype(int), minlength=1024).max() == 1
+    assert not np.array_equal(X, sobol_points(1024, 8, seed=6))
+    # the Saltelli design from it: pairs of A and B columns are 2-D nets too (16 x 16 cells, 4 points each)
+    S = np.asarray(ws.saltelli_sample(jax.random.PRNGKey(2), 1024, 3))
+    H = np.histogram2d(S[:1024, 0], S[1024:2048, 0], bins=16, range=[[0, 1], [0, 1]])[0]
+    assert H.min() == H.max() == 4
+
+
 def test_sobol_indices_ishigami_and_linear():
     n, k = 8192, 3
     X = ws.saltelli_sample(jax.random.PRNGKey(3), n, k)
@@ -206,13 +224,20 @@ def test_sobol_indices_ishigami_and_linear():
         ws.sobol_indices(Y[:-1], n, k)
 
 
-def test_sobol_drops_nonfinite_rows():
+def test_sobol_drops_nonfinite_rows_per_output():
     n, k = 200, 2
     X = np.asarray(ws.saltelli_sample(jax.random.PRNGKey(0), n, k))
     Y = X[:, 0] + 0.1 * X[:, 1]
-    Y[3] = np.nan  # a failed evaluation in A
-    res = ws.sobol_indices(Y, n, k, n_boot=10)
-    assert res.n_dropped == 1 and np.all(np.isfinite(res.S1))
+    Y2 = np.stack([Y, Y.copy()], 1)
+    Y2[3, 1] = np.nan  # a failed evaluation of output 1 in A
+    Y2[2 * n + 5, 1] = np.inf  # and one in A_B^(1): base row 5
+    res = ws.sobol_indices(Y2, n, k, n_boot=10)
+    np.testing.assert_array_equal(res.n_dropped, [0, 2])
+    assert np.all(np.isfinite(res.S1)) and np.all(np.isfinite(res.ST))
+    # output 0 keeps every row: the same indices as estimated alone
+    alone = ws.sobol_indices(Y, n, k, n_boot=10)
+    np.testing.assert_allclose(res.S1[0], alone.S1[0], rtol=1e-12)
+    np.testing.assert_allclose(res.ST[0], alone.ST[0], rtol=1e-12)
 
 
 def test_global_ranges_table_is_consistent(params):

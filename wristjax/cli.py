@@ -15,6 +15,10 @@ import os
 import sys
 from pathlib import Path
 
+import jax
+
+from .progress import enable_console
+
 COMMANDS = ("run", "simulate", "sweep", "tremor", "fit")
 
 
@@ -41,8 +45,6 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    import jax  # noqa: PLC0415
-
     if not args.float32:
         jax.config.update("jax_enable_x64", True)
     cache = os.environ.get("WRISTJAX_CACHE_DIR", str(Path.home() / ".cache" / "wristjax" / "xla"))
@@ -50,8 +52,6 @@ def main(argv=None) -> int:
         # persistent XLA compilation cache: a second run skips most compilation
         jax.config.update("jax_compilation_cache_dir", cache)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-    from .progress import enable_console  # noqa: PLC0415  (after parsing: --help stays fast)
-
     enable_console()
     try:
         return int(args.func(args) or 0)

@@ -98,7 +98,8 @@ def constant(value, dim: int = 1) -> Signal:
     """Constant signal; ``value`` scalar or shape (dim,)."""
     off = _arr(value, dim)
     z = jnp.zeros((0, off.shape[-1]), off.dtype)
-    return Signal(offset=off, amp=z, freq=z, phase=z, samples=z, t0=jnp.zeros((), off.dtype), dt_s=jnp.ones((), off.dtype))
+    return Signal(offset=off, amp=z, freq=z, phase=z, samples=z, t0=jnp.zeros((), off.dtype),
+                  dt_s=jnp.ones((), off.dtype))
 
 
 def sinusoid(amplitude, frequency, phase=0.0, offset=0.0, dim: int = 1) -> Signal:

@@ -35,7 +35,8 @@ from .physics.muscle import (
     tendon_strain,
 )
 
-__all__ = ["VARIANTS", "MUSCLE_VARIANTS", "SIMULATE_VARIANTS", "State", "muscle_rates", "state_rates", "net_moment_static", "check_variant"]
+__all__ = ["VARIANTS", "MUSCLE_VARIANTS", "SIMULATE_VARIANTS", "State", "muscle_rates", "state_rates",
+           "net_moment_static", "check_variant"]
 
 #: the model variants built from the physics pieces (every static and dynamic computation accepts these)
 VARIANTS = ("full", "simplified", "no_muscle")

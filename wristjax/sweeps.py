@@ -239,6 +239,9 @@ def run_sweep(spec: SweepSpec, out, *, params=None, max_chunks: int | None = Non
         quiet: no progress lines (same as ``progress=False``).
         progress: callable(message) for the progress lines (default :func:`wristjax.progress.report`).
 
+    Over 80 lines on purpose: the resume logic (key check, chunk loop, assembly, writers) is one
+    sequence over the same on-disk state; split, the invariants between the steps would be implicit.
+
     Returns:
         dict with ``complete`` (bool), ``computed`` (chunk indices computed in this call),
         ``skipped`` (chunk indices reused from disk), ``files`` and, when complete, the

@@ -5,6 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..params import default_params, load_params
+from ..progress import report as progress  # noqa: F401  the one progress idiom (the CLI shows it)
+
 
 def add_params_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--params", type=Path, default=None,
@@ -15,11 +18,8 @@ def add_params_options(p: argparse.ArgumentParser) -> None:
 
 
 def load_params_from_args(args):
-    import wristjax as wj  # noqa: PLC0415
-
     if args.params is not None:
-        return wj.load_params(args.params)
-    return wj.default_params(tuple(m.strip() for m in args.muscles.split(",") if m.strip()))
+        return load_params(args.params)
+    return default_params(tuple(m.strip() for m in args.muscles.split(",") if m.strip()))
 
 
-from ..progress import report as progress  # noqa: E402,F401  the one progress idiom (the CLI shows it)

@@ -12,8 +12,15 @@ import argparse
 import json
 from pathlib import Path
 
-from ._common import add_params_options, load_params_from_args, progress
+import jax
+import numpy as np
+
+import wristjax as wj
+
+from ..inference import fit, save_fit
+from ..io import save_figure
 from ..trajectory import DEFAULT_DT
+from ._common import add_params_options, load_params_from_args, progress
 
 
 def register(sub) -> None:
@@ -63,11 +70,7 @@ def run(args: argparse.Namespace) -> int:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
-    import numpy as np  # noqa: PLC0415
 
-    import wristjax as wj  # noqa: PLC0415
-    from wristjax.inference import fit, save_fit  # noqa: PLC0415
-    from wristjax.io import save_figure  # noqa: PLC0415
 
     params = load_params_from_args(args)
     recs = [wj.load_recording(r) for r in args.recordings]
@@ -84,7 +87,6 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--truth {args.truth}: cannot read a JSON object: {e}") from None
         if not isinstance(truth, dict):
             raise ValueError(f"--truth {args.truth}: expected a JSON object name -> value")
-    import jax  # noqa: PLC0415
 
     progress(f"fitting {len(recs)} recording(s) ({', '.join(r.label for r in recs)}), free: {args.free}; "
              f"variant {args.variant}, method {args.method} (the first step compiles)")

@@ -10,14 +10,18 @@ import argparse
 import time
 from pathlib import Path
 
-from ._common import add_params_options, load_params_from_args, progress
+from ..sensitivity import run_study as run_sensitivity_study
+from ..sweeps import load_sweep, run_sweep
 from ..trajectory import DEFAULT_DT
+from ._common import add_params_options, load_params_from_args, progress
+from .simulate import run as run_sim
+from .sweep import summary_lines
+from .tremor import load_config
+from .tremor import run_study as run_tremor_study
 
 
 def _stage_maps(params, out: Path, args) -> list[str]:
     """Equilibrium and stiffness maps and the zero-torque curve (issue 3): the default sweep."""
-    from ..sweeps import load_sweep, run_sweep  # noqa: PLC0415
-    from .sweep import summary_lines  # noqa: PLC0415
 
     spec = load_sweep(Path(__file__).resolve().parents[2] / "sweeps" / "default.toml")
     res = run_sweep(spec, out, params=params)
@@ -27,7 +31,6 @@ def _stage_maps(params, out: Path, args) -> list[str]:
 
 def _stage_simulation(params, out: Path, args) -> list[str]:
     """Default tremor simulation of the three variants (θ(t) plot)."""
-    from .simulate import run as run_sim  # noqa: PLC0415
 
     ns = argparse.Namespace(**{**vars(args), "variant": "all", "duration": 2.0, "dt": DEFAULT_DT, "save_every": 5,
                                "u_h": 0.0, "e_af": 0.2, "e_ae": 0.2, "fes_amplitude": None, "fes_width": 250e-6,
@@ -39,18 +42,16 @@ def _stage_simulation(params, out: Path, args) -> list[str]:
 
 def _stage_tremor(params, out: Path, args) -> list[str]:
     """Tremor suppression study (issue 4): Fig. 5, attenuation maps, mechanisms, FES-induced tremor."""
-    from .tremor import load_config, run_study  # noqa: PLC0415
 
     cfg_path = Path(__file__).resolve().parents[2] / "sweeps" / "tremor.toml"
     cfg = load_config(cfg_path if cfg_path.exists() else None)
-    return ["tremor: " + line for line in run_study(params, out, cfg)]
+    return ["tremor: " + line for line in run_tremor_study(params, out, cfg)]
 
 
 def _stage_sensitivity(params, out: Path, args) -> list[str]:
     """Sensitivity studies (issue 6): local/global k_c along C0, attenuation, Fisher-information protocols."""
-    from ..sensitivity import run_study  # noqa: PLC0415
 
-    return ["sensitivity: " + line for line in run_study(params, out, progress=progress)]
+    return ["sensitivity: " + line for line in run_sensitivity_study(params, out, progress=progress)]
 
 
 # (name, function(params, out_dir, args) -> summary lines, part of the default run?)

@@ -5,8 +5,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ._common import add_params_options, load_params_from_args, progress
+import wristjax as wj
+
+from ..io import save_figure, trajectory_arrays, write_csv, write_npz
 from ..trajectory import DEFAULT_DT
+from ._common import add_params_options, load_params_from_args, progress
 
 
 def register(sub) -> None:
@@ -47,8 +50,6 @@ def run(args: argparse.Namespace) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    import wristjax as wj  # noqa: PLC0415
-    from wristjax.io import save_figure, trajectory_arrays, write_csv, write_npz  # noqa: PLC0415
 
     params = load_params_from_args(args)
     M = params.n_muscles

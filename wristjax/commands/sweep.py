@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..sweeps import load_sweep, run_sweep
 from ._common import progress
 
 
@@ -20,8 +21,6 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from wristjax.sweeps import load_sweep, run_sweep  # noqa: PLC0415
-
     spec = load_sweep(args.sweep_file)
     out = args.out if args.out is not None else Path("results/sweeps") / spec.name
     progress(f"sweep '{spec.name}': {spec.n}x{spec.n} grid, variant {spec.variant}, into {out}/")

@@ -22,7 +22,13 @@ import argparse
 import time
 from pathlib import Path
 
-from ..io import read_toml
+import jax
+import numpy as np
+
+import wristjax as wj
+
+from .. import tremor as T
+from ..io import read_toml, save_figure, trajectory_arrays, write_csv, write_json, write_npz
 from ._common import add_params_options, load_params_from_args, progress
 
 DEFAULT_CONFIG = {
@@ -83,7 +89,6 @@ def load_config(path=None, quick: bool = False) -> dict:
 
 def _grid(spec, name):
     """A grid from ``{start, stop, num}`` (inclusive linspace) or an explicit list of values."""
-    import numpy as np  # noqa: PLC0415
 
     if isinstance(spec, dict):
         if set(spec) != {"start", "stop", "num"} or not isinstance(spec["num"], int) or spec["num"] < 1:
@@ -119,11 +124,7 @@ def run_study(params, out: Path, cfg: dict) -> list[str]:
     import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")
-    import jax  # noqa: PLC0415
-    import numpy as np  # noqa: PLC0415
 
-    from wristjax import tremor as T  # noqa: PLC0415
-    from wristjax.io import write_json  # noqa: PLC0415
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -150,7 +151,6 @@ def run_study(params, out: Path, cfg: dict) -> list[str]:
 def _fig5(params, out, cfg, A, f, T, np, write_json):
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    from wristjax.io import save_figure, trajectory_arrays, write_csv, write_npz  # noqa: PLC0415
 
     c = cfg["fig5"]
     progress(f"tremor: Fig. 5 comparison ({', '.join(c['variants'])}) ...")
@@ -197,8 +197,6 @@ def _fig5(params, out, cfg, A, f, T, np, write_json):
 
 
 def _maps(params, out, cfg, A, curve, T, np):
-    from wristjax.io import write_csv, write_npz  # noqa: PLC0415
-
     c = cfg["maps"]
     u = _grid(c["u_c0"], "maps.u_c0")
     fr = _grid(c["frequencies"], "maps.frequencies")
@@ -252,8 +250,6 @@ def _maps(params, out, cfg, A, curve, T, np):
 
 
 def _mechanisms(params, out, cfg, A, f, T, np):
-    from wristjax.io import write_csv  # noqa: PLC0415
-
     c = cfg["mechanisms"]
     progress(f"tremor: mechanism study ({len(T.DEFAULT_MECHANISMS)} cases x 3 variants) ...")
     r = T.mechanism_study(params, e_af=float(c["e_af"]), amplitude=A, frequency=f, duration=float(c["duration"]),
@@ -277,8 +273,6 @@ def _mechanisms(params, out, cfg, A, f, T, np):
 def _fes(params, out, cfg, f, T, np, jax):
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    import wristjax as wj  # noqa: PLC0415
-    from wristjax.io import save_figure, write_csv, write_npz  # noqa: PLC0415
 
     c = cfg["fes_tremor"]
     progress("tremor: FES-induced tremor (Fig. 3 protocol), without and with co-contraction ...")
@@ -322,7 +316,6 @@ def _attenuation_figure(x, series, styles, xlabel, title, path):
     """Attenuation ratio curves (up to three line styles per variant) against ``x``, saved to ``path``."""
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    from ..io import save_figure  # noqa: PLC0415
 
     fig, ax = plt.subplots(figsize=(6, 4))
     for v, curves in series.items():

@@ -172,7 +172,12 @@ def _validate(src: str, columns: dict, meta: dict, row_lines=None) -> Recording:
 
 
 def _checked(src: str, columns: dict, meta: dict, row_lines=None):
-    """The checks of :func:`_validate`; returns (t, rate, angle, stim, sampling rate, metadata) in SI."""
+    """The checks of :func:`_validate`; returns (t, rate, angle, stim, sampling rate, metadata) in SI.
+
+    Over 80 lines on purpose: one flat list of checks in the order a file is read, each with its own
+    message naming the file, row or column; split, the order (and so which error a user sees first)
+    would be spread over several functions.
+    """
     fmt = meta.get("format")
     if fmt is None:
         raise ValueError(f"{src}: missing metadata field 'format' (expected '{FORMAT}')")

@@ -263,7 +263,8 @@ def make_problem(recordings, params0: Params, *, free, drive0=None, bounds=None,
     """Build the fit problem (parsed free parameters, stacked data, jitted residuals).
 
     Arguments as for :func:`fit`.  Mostly useful to evaluate the loss / residuals /
-    Jacobian of a fit problem directly (tests, benchmarks).
+    Jacobian of a fit problem directly (tests, benchmarks).  Over 80 lines on purpose: the nested
+    residual functions close over the stacked data built just above them.
     """
     if isinstance(recordings, (Recording, str, Path)):
         recordings = [recordings]

@@ -30,6 +30,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
+from ..solvers import root_scalar
 from .curves import (
     force_length,
     passive_force,
@@ -38,7 +39,6 @@ from .curves import (
     v_max,
 )
 from .geometry import moment_arm, mt_length
-from ..solvers import root_scalar
 
 __all__ = [
     "tendon_strain",

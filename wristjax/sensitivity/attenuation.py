@@ -15,8 +15,8 @@ import numpy as np
 from ..handles import EXCLUDED_FIELDS, ParamSpec, nominal_values, parameter_spec, scale_params
 from ..params import JOINT_FIELDS, MUSCLE_FIELDS, Params
 from ..simulate import delay_steps
-from ..tremor.points import tremor_point
 from ..trajectory import DEFAULT_DT
+from ..tremor.points import tremor_point
 from .static import LocalSensitivity, normalise, zero_torque_points
 
 __all__ = ["attenuation_sensitivity", "no_muscle_amplitude", "ATTENUATION_SKIP"]

@@ -5,7 +5,8 @@ dossier), with Saltelli's sampling scheme (matrices A, B and the N·k "radial" m
 the first-order estimator of Saltelli et al. (2010, Comput. Phys. Commun. 181:259, Table 2 (b))
 and the total-order estimator of Jansen (1999, Comput. Phys. Commun. 117:35; Saltelli 2010
 Table 2 (f)), and percentile bootstrap confidence intervals (Archer, Saltelli & Sobol 1997).
-The N (k + 2) model evaluations run as one ``vmap``.  We wrote these few lines instead of using
+The N (k + 2) model evaluations run as one ``vmap``; A and B come from a scrambled Sobol' sequence
+(:mod:`wristjax.sensitivity.qmc`), plain Monte Carlo on request.  We wrote these few lines instead of using
 SALib so that the model evaluations stay one compiled JAX call and the package gains no dependency.
 """
 
@@ -22,6 +23,7 @@ import numpy as np
 from ..model import MUSCLE_VARIANTS, check_variant
 from ..params import MUSCLE_FIELDS, Params
 from ..statics.release import CONVERGED
+from .qmc import MAX_DIM, sobol_points
 from .static import c0_values, static_quantities, zero_torque_points
 
 __all__ = ["GLOBAL_RANGES", "STATIC_GLOBAL_NAMES", "saltelli_sample", "sobol_estimates", "SobolResult",
@@ -62,11 +64,15 @@ STATIC_GLOBAL_NAMES = ("l_sh", "l_oo", "l_shft", "pe_sh", "pe_xm", "se_sh", "eps
                        "F0", "l_ts")
 
 
-def saltelli_sample(key, n: int, k: int, dtype=None):
+def saltelli_sample(key, n: int, k: int, dtype=None, *, method: str = "sobol"):
     """Saltelli's sampling matrices on the unit cube.
 
     Args:
-        key: ``jax.random`` key; n: base sample size N; k: number of parameters.
+        key: ``jax.random`` key (seeds the scramble, or the random numbers); n: base sample size N
+            (a power of two for "sobol"); k: number of parameters (at most 32 for "sobol").
+        method: "sobol" (default): A and B are the two halves of a scrambled 2k-dimensional Sobol'
+            sequence (:mod:`wristjax.sensitivity.qmc`; Saltelli et al. 2010 §3); "random": plain
+            Monte Carlo from ``jax.random``.
 
     Returns:
         (N (k + 2), k) array: rows [A; B; A_B^(1); ...; A_B^(k)], where A_B^(i) is A
@@ -75,9 +81,17 @@ def saltelli_sample(key, n: int, k: int, dtype=None):
     if n < 2 or k < 1:
         raise ValueError(f"need n >= 2 and k >= 1, got n={n}, k={k}")
     dtype = dtype or jnp.result_type(float)
-    ka, kb = jax.random.split(key)
-    A = jax.random.uniform(ka, (n, k), dtype)
-    B = jax.random.uniform(kb, (n, k), dtype)
+    if method == "sobol":
+        if 2 * k > MAX_DIM:
+            raise ValueError(f"k must be at most {MAX_DIM // 2} for method 'sobol', got {k}")
+        X = sobol_points(int(n), 2 * k, seed=int(jax.random.randint(key, (), 0, 2**31 - 1)))
+        A, B = jnp.asarray(X[:, :k], dtype), jnp.asarray(X[:, k:], dtype)
+    elif method == "random":
+        ka, kb = jax.random.split(key)
+        A = jax.random.uniform(ka, (n, k), dtype)
+        B = jax.random.uniform(kb, (n, k), dtype)
+    else:
+        raise ValueError(f"method must be 'sobol' or 'random', got {method!r}")
     eye = jnp.eye(k, dtype=bool)
     AB = jnp.where(eye[:, None, :], B[None], A[None])  # (k, N, k)
     return jnp.concatenate([A, B, AB.reshape(k * n, k)], 0)
@@ -110,8 +124,8 @@ def sobol_estimates(fA, fB, fAB):
 class SobolResult:
     """Sobol indices (numpy).  ``S1``, ``ST``: (Q, k); ``S1_ci``, ``ST_ci``: (Q, k, 2)
     95 % percentile-bootstrap intervals; ``names`` (k,), ``outputs`` (Q,) labels,
-    ``n_base`` N, ``n_eval`` model evaluations, ``n_dropped`` base rows dropped for a
-    non-finite output, ``mean``/``var`` (Q,) of the output."""
+    ``n_base`` N, ``n_eval`` model evaluations, ``n_dropped`` (Q,) base rows each output lost to
+    its own non-finite values, ``mean``/``var`` (Q,) of the output."""
 
     names: tuple
     outputs: tuple
@@ -121,7 +135,7 @@ class SobolResult:
     ST_ci: np.ndarray
     n_base: int
     n_eval: int
-    n_dropped: int
+    n_dropped: np.ndarray
     mean: np.ndarray
     var: np.ndarray
 
@@ -133,12 +147,10 @@ class SobolResult:
                      ST=float(self.ST[q, i]), ST_ci=tuple(self.ST_ci[q, i])) for i in np.argsort(-key)]
 
 
-_sobol_all = jax.jit(jax.vmap(sobol_estimates, in_axes=(1, 1, 2)))  # over outputs
-
-
 @jax.jit
 def _sobol_boot(fA, fB, fAB, idx):
-    return jax.vmap(lambda i: _sobol_all(fA[i], fB[i], fAB[:, i]))(idx)
+    """Estimates on each bootstrap resample ``idx`` (B, N') of the base rows of one output."""
+    return jax.vmap(lambda i: sobol_estimates(fA[i], fB[i], fAB[:, i]))(idx)
 
 
 def sobol_indices(Y, n: int, k: int, *, key=None, n_boot: int = 200, names=None, outputs=None) -> SobolResult:
@@ -152,8 +164,15 @@ def sobol_indices(Y, n: int, k: int, *, key=None, n_boot: int = 200, names=None,
         names, outputs: labels.
 
     Returns:
-        :class:`SobolResult`.  Base rows with a non-finite output in any matrix are dropped
-        (counted in ``n_dropped``).
+        :class:`SobolResult`.  Each output is estimated from its own base rows: a base row is
+        dropped for output q only when one of q's values on that row (in A, B or any A_B^(i)) is
+        non-finite, so a failure of one output (e.g. θ* at a limit) does not cost the others their
+        rows; ``n_dropped`` (Q,) counts the rows each output lost.  The bootstrap resamples base
+        rows as if independent; on the Sobol' design (whose points are negatively correlated) its
+        intervals are therefore conservative.
+
+    Raises:
+        ValueError: a wrong number of rows, or an output with fewer than two finite base rows.
     """
     Y = np.asarray(Y, dtype=float)
     if Y.ndim == 1:
@@ -161,22 +180,30 @@ def sobol_indices(Y, n: int, k: int, *, key=None, n_boot: int = 200, names=None,
     if Y.shape[0] != n * (k + 2):
         raise ValueError(f"Y must have N (k + 2) = {n * (k + 2)} rows, got {Y.shape[0]}")
     Q = Y.shape[1]
+    outputs = tuple(outputs or [f"y{i}" for i in range(Q)])
     fA, fB = Y[:n], Y[n:2 * n]
     fAB = Y[2 * n:].reshape(k, n, Q)
-    good = np.all(np.isfinite(fA), 1) & np.all(np.isfinite(fB), 1) & np.all(np.isfinite(fAB), (0, 2))
-    fA, fB, fAB = jnp.asarray(fA[good]), jnp.asarray(fB[good]), jnp.asarray(fAB[:, good])
-    ng = int(good.sum())
-    if ng < 2:
-        raise ValueError("sobol_indices: fewer than two base rows with finite outputs")
-    S1, ST = _sobol_all(fA, fB, fAB)
+    good = np.isfinite(fA) & np.isfinite(fB) & np.all(np.isfinite(fAB), 0)  # (N, Q)
     key = jax.random.PRNGKey(1) if key is None else key
-    idx = jax.random.randint(key, (n_boot, ng), 0, ng)
-    bS1, bST = _sobol_boot(fA, fB, fAB, idx)  # (n_boot, Q, k)
-    ci = lambda b: np.moveaxis(np.percentile(np.asarray(b), [2.5, 97.5], axis=0), 0, -1)  # noqa: E731
-    allY = np.concatenate([np.asarray(fA), np.asarray(fB)])
-    return SobolResult(tuple(names or [f"x{i}" for i in range(k)]), tuple(outputs or [f"y{i}" for i in range(Q)]),
-                       np.asarray(S1), np.asarray(ST), ci(bS1), ci(bST), n, n * (k + 2), n - ng,
-                       allY.mean(0), allY.var(0))
+    S1, ST, S1_ci, ST_ci, mean, var = (np.full((Q, k), np.nan), np.full((Q, k), np.nan),
+                                       np.full((Q, k, 2), np.nan), np.full((Q, k, 2), np.nan),
+                                       np.full(Q, np.nan), np.full(Q, np.nan))
+    for q in range(Q):
+        g = good[:, q]
+        ng = int(g.sum())
+        if ng < 2:
+            raise ValueError(f"sobol_indices: output {outputs[q]!r} has fewer than two base rows with finite values")
+        a, b, ab = jnp.asarray(fA[g, q]), jnp.asarray(fB[g, q]), jnp.asarray(fAB[:, g, q])
+        s1, st = sobol_estimates(a, b, ab)
+        idx = jax.random.randint(jax.random.fold_in(key, q), (n_boot, ng), 0, ng)
+        bs1, bst = _sobol_boot(a, b, ab, idx)  # (n_boot, k)
+        S1[q], ST[q] = np.asarray(s1), np.asarray(st)
+        S1_ci[q] = np.percentile(np.asarray(bs1), [2.5, 97.5], axis=0).T
+        ST_ci[q] = np.percentile(np.asarray(bst), [2.5, 97.5], axis=0).T
+        allq = np.concatenate([fA[g, q], fB[g, q]])
+        mean[q], var[q] = allq.mean(), allq.var()
+    return SobolResult(tuple(names or [f"x{i}" for i in range(k)]), outputs, S1, ST, S1_ci, ST_ci, n, n * (k + 2),
+                       n - good.sum(0), mean, var)
 
 
 def params_from_unit(params: Params, names: Sequence[str], x):

@@ -211,7 +211,8 @@ def local_sensitivity(params: Params, coactivations, *, spec: ParamSpec | None =
     spec = spec or parameter_spec(params)
     dtype = jnp.result_type(params.joint.J)
     uh = jnp.zeros((params.n_muscles,), dtype) if u_h is None else jnp.asarray(u_h, dtype)
-    val, jac, status = _local_grid(params, jnp.asarray(c, dtype), uh, spec, mode, check_variant(variant, MUSCLE_VARIANTS))
+    variant = check_variant(variant, MUSCLE_VARIANTS)
+    val, jac, status = _local_grid(params, jnp.asarray(c, dtype), uh, spec, mode, variant)
     val, jac, status = np.asarray(val), np.asarray(jac), np.asarray(status)
     good = status == CONVERGED
     return LocalSensitivity(c, STATIC_QUANTITIES, val, jac, normalise(val, jac, good), spec.labels,
@@ -241,7 +242,8 @@ def zero_torque_sensitivity(params: Params, u_c0=None, *, spec: ParamSpec | None
     spec = spec or parameter_spec(params)
     dtype = jnp.result_type(params.joint.J)
     uh = jnp.zeros((params.n_muscles,), dtype)
-    val, jac, ok = _local_c0(params, jnp.asarray(pts[:, 0], dtype), uh, spec, mode, check_variant(variant, MUSCLE_VARIANTS))
+    variant = check_variant(variant, MUSCLE_VARIANTS)
+    val, jac, ok = _local_c0(params, jnp.asarray(pts[:, 0], dtype), uh, spec, mode, variant)
     val, jac, ok = np.asarray(val), np.asarray(jac), np.asarray(ok)
     pts = np.stack([pts[:, 0], val[:, 0]], 1)
     status = np.where(ok, 0, 3)

@@ -30,7 +30,8 @@ def run_study(params: Params, out_dir, *, quick: bool = False, parts=("local", "
     u_c0 = 0.25, 0.5, 0.75 and the Fisher-information protocol comparison.
     ``quick=True`` shrinks every study to smoke-test size.
 
-    ``progress``: callable(message) (default: :func:`wristjax.progress.report`).
+    ``progress``: callable(message) (default: :func:`wristjax.progress.report`).  Over 80 lines on
+    purpose: four independent stages in sequence, each a few calls and its writers, read top to bottom.
 
     Returns:
         summary lines (top five parameters for k_c, protocol ranking).
@@ -90,7 +91,7 @@ def run_study(params: Params, out_dir, *, quick: bool = False, parts=("local", "
         for q, o in enumerate(sob.outputs):
             save_figure(plot_sobol(sob, q), out / f"sobol_{q}.png")
         js["sobol"] = {o: sob.ranking(o) for o in sob.outputs}
-        js["sobol_meta"] = dict(n_base=sob.n_base, n_eval=sob.n_eval, n_dropped=sob.n_dropped,
+        js["sobol_meta"] = dict(n_base=sob.n_base, n_eval=sob.n_eval, n_dropped=np.asarray(sob.n_dropped).tolist(),
                                 mean=sob.mean.tolist(), var=sob.var.tolist())
         top = sob.ranking("k_c mean")[:5]
         summary.append(f"global (Sobol, N = {sob.n_base}, {sob.n_eval} evaluations) k_c mean along C0, top five by "

@@ -25,8 +25,15 @@ from jax.sharding import PartitionSpec as P
 from ..model import channel_to_muscles
 from ..physics.joint import gravity_moment, passive_moment
 from ..physics.muscle import steady_state
-from .arguments import StaticOptions, check_excitation, check_grid_size, check_params, dtype_of, static_options, \
-    u_h_vector
+from .arguments import (
+    StaticOptions,
+    check_excitation,
+    check_grid_size,
+    check_params,
+    dtype_of,
+    static_options,
+    u_h_vector,
+)
 from .release import (
     AT_EXTENSION_LIMIT,
     AT_FLEXION_LIMIT,

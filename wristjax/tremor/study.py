@@ -402,7 +402,6 @@ def compare_full_reduced(params, curve: ZeroTorqueCurve, u_c0, M_e, *, duration:
         (full Trajectory, reduced Trajectory, dict(e_af, e_ae, k_c)).  Both start at θ = 0,
         the zero-torque posture of f0(u_c0).
     """
-    from .inputs import make_inputs  # noqa: PLC0415
     e_af, e_ae = f0(curve, u_c0)
     k = k_c_at(curve, u_c0)
     inputs = make_inputs(params.n_muscles, e_af=float(e_af), e_ae=float(e_ae), M_e=M_e)
