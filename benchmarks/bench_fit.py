@@ -3,7 +3,7 @@
 1. **Cheap gradient.**  For the fit loss over a 10 s recording (100 Hz, sinusoidal
    tremor moment with a co-contraction step, 5 free parameters J, b_p, F0 scale,
    tremor amplitude, bias), the time of one loss evaluation, of its gradient by forward
-   mode (5 batched Jacobian-vector products, what :func:`wristjax.fit.fit` uses for
+   mode (5 batched Jacobian-vector products, what :func:`wristjax.fit` uses for
    few parameters; it also yields the residual Jacobian that Levenberg–Marquardt and
    the covariance need) and by reverse mode (``jax.grad``).  Target: gradient ≤ 5×
    the loss.

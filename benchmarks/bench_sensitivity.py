@@ -3,7 +3,7 @@
 * ``wristjax.sensitivity.global_sensitivity``: Sobol indices of k_c along C0 over the
   dossier ranges; N (k + 2) model evaluations in one vmapped call (N = 32 quick, 256
   full).  Compile and run reported apart (the run includes the bootstrap).
-* The zero-torque curve: ``wristjax.equilibrium.zero_torque_curve(params, n=201)`` when
+* The zero-torque curve: ``wristjax.statics.zero_torque_curve(params, n=201)`` when
   it exists, else ``wristjax.sensitivity.zero_torque_points`` on 201 arc lengths.
 """
 

@@ -1,6 +1,6 @@
 """How close the map workload runs to the CPU's limit, and float32 against float64 (issue 7, items 5-6).
 
-1. **Flops.**  The equilibrium + stiffness map (``wristjax.equilibrium.equilibrium_map``)
+1. **Flops.**  The equilibrium + stiffness map (``wristjax.statics.equilibrium_map``)
    is lowered and compiled; XLA's ``cost_analysis()`` gives its flop count.  XLA's
    HloCostAnalysis counts the body of a ``while`` loop ONCE, whatever its trip count,
    and the map is mostly loops (root solvers with fixed iteration counts), so the

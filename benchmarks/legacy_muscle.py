@@ -89,7 +89,7 @@ def _q_fibre(l_m, args):
 def steady_state(theta, e_a, u_h, mp, variant: str = "full", guess=None):  # guess: ignored (no warm start then)
     """The old steady state: fibre length by Chandrupatla around a nested spindle solve.
 
-    Same signature and outputs as :func:`wristjax.muscle.steady_state` (``guess`` is ignored).
+    Same signature and outputs as :func:`wristjax.physics.muscle.steady_state` (``guess`` is ignored).
     """
     if variant != "full":  # unchanged by the optimisation: the library's own code
         return _current_steady_state(theta, e_a, u_h, mp, variant)

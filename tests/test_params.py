@@ -137,3 +137,15 @@ def test_readme_parameter_table_is_generated():
     readme = (ROOT / "README.md").read_text()
     assert "## Parameters" in readme
     assert wj.parameter_table_markdown() in readme
+
+
+def test_retired_field_in_an_old_file_is_read_and_dropped(tmp_path):
+    """k_ea_fall (read by nothing: eq. (11) multiplies it by u_a = 0) is gone; files that have it still load."""
+    old = Path(__file__).parent / "data" / "true_params.toml"
+    assert "k_ea_fall" in old.read_text()
+    p = wj.load_params(old)
+    assert "k_ea_fall" not in MUSCLE_FIELDS and not hasattr(p.muscles, "k_ea_fall")
+    wj.save_params(p, tmp_path / "p.toml")
+    assert "k_ea_fall" not in (tmp_path / "p.toml").read_text()
+    back = wj.load_params(tmp_path / "p.toml")
+    np.testing.assert_array_equal(np.asarray(back.muscles.F0), np.asarray(p.muscles.F0))
