@@ -86,8 +86,12 @@ def test_implicit_vs_finite_difference_and_naive(emap):
     th, ef, ee = emap.theta, emap.e_af, emap.e_ae
     ki = wj.stiffness(P, th, ef, ee, method="implicit")
     kf = wj.stiffness(P, th, ef, ee, method="fd", fd_step=1e-4)
+    # at the range ends (points resting at a limit) L_MT is only C¹ (its linear continuation starts
+    # there, MODEL.md §5): a central difference straddles that kink, the implicit rule takes the inside
+    inside = np.abs(np.asarray(th)) < 1.22 - 2e-4
+    assert inside.sum() > 0.5 * inside.size
     for k in ("k_mtf", "k_mte", "k_c", "k_total"):
-        err = np.max(np.abs(np.asarray(ki[k]) - np.asarray(kf[k])))
+        err = np.max(np.abs(np.asarray(ki[k]) - np.asarray(kf[k]))[inside])
         assert err < 1e-6, (k, err)  # measured ~1e-8 N·m/rad: the O(h²) error of the central difference
     np.testing.assert_allclose(np.asarray(ki["k_c"]), np.asarray(emap.k_c), atol=1e-10)
     # k_c = Σ k_mt r² - Σ F dr/dθ exactly; the geometric term is not negligible

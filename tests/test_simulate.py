@@ -102,27 +102,34 @@ def _recover_u_n(e_n, T_en, dt):
 
 
 def test_reflex_enters_u_n_exactly_tau_d_later(p3, theta_eq02):
-    """A stretch pulse (M_e) makes each spindle fire; its output enters u_n exactly n_d = τ_d/dt steps later.
+    """A stretch pulse (M_e) changes each spindle's output; the change enters u_n exactly n_d = τ_d/dt steps later.
 
     u_h = 0, so u_n is the delayed reflex alone, and it is recovered exactly from the e_n trace.  The
-    extensors (τ_d = 28.6 ms = 143 steps) fire after a flexing pulse at 20-40 ms, FCR (25.8 ms = 129
-    steps) after an extending pulse at 100-120 ms.
+    fibres rest below their spindles' threshold (l_m ≈ 0.76-0.98; a slack spindle stays silent until
+    l_m > 1, MODEL.md §8), so a fusimotor background u_gamma = 0.05 makes every spindle taut at rest.
+    The extensors (τ_d = 28.6 ms = 143 steps) respond to a flexing pulse at 20-40 ms, FCR (25.8 ms =
+    129 steps) to an extending pulse at 100-120 ms.  (θ0 is the u_gamma = 0 equilibrium, so the wrist
+    also settles a little: whatever its cause, every change of a spindle's output must reach u_n exactly
+    n_d steps later.)
     """
     s = np.zeros(41)
     s[4:8], s[20:24] = 1.2, -2.0
-    tr = wj.simulate(p3, canonical_inputs(e_af=0.2, e_ae=0.2, amp=0.0, samples=s), **SIM, theta0=theta_eq02)
+    p = p3.replace(u_gamma=0.05)
+    tr = wj.simulate(p, canonical_inputs(e_af=0.2, e_ae=0.2, amp=0.0, samples=s), **SIM, theta0=theta_eq02)
     dt = SIM["dt"]
     u_rf, e_n = np.asarray(tr.u_rf), np.asarray(tr.e_n)
-    assert np.all(u_rf[0] < 1e-12)  # every spindle slack at rest: the buffer starts at 0
+    assert np.all(u_rf[0] > 1e-3)  # every spindle taut at rest: the buffer starts at the static reflex
     for m in range(3):
-        nd = int(round(float(p3.muscles.tau_d[m]) / dt))
+        nd = int(round(float(p.muscles.tau_d[m]) / dt))
         assert nd == {0: 129, 1: 143, 2: 143}[m]
-        u_n = _recover_u_n(e_n[:, m], float(p3.muscles.T_en[m]), dt)
-        j1 = int(np.argmax(u_rf[:, m] > 0))  # first sample with the spindle firing
-        assert j1 > 0 and u_rf[:, m].max() > 0.05
-        k1 = int(np.argmax(np.abs(u_n) > 1e-9))  # first step whose u_n is not 0 (beyond round-off)
-        assert np.all(np.abs(u_n[:k1]) < 1e-12) and np.all(np.abs(e_n[: k1 + 1, m]) < 1e-14)
-        # the first step whose average output is non-zero is the step ending at sample j1 (or the next one)
+        u_n = _recover_u_n(e_n[:, m], float(p.muscles.T_en[m]), dt)
+        d_rf = u_rf[:, m] - u_rf[0, m]  # the response to the pulses (0 before them)
+        j1 = int(np.argmax(np.abs(d_rf) > 1e-9))  # first sample with the spindle responding
+        assert j1 > 0 and np.abs(d_rf).max() > 0.02
+        d_n = u_n - u_rf[0, m]  # before the response arrives u_n is the rest output held in the buffer
+        k1 = int(np.argmax(np.abs(d_n) > 1e-9))  # first step whose u_n departs from it (beyond round-off)
+        assert np.all(np.abs(d_n[:k1]) < 1e-12)
+        # the first step whose average output has changed is the step ending at sample j1 (or the next one)
         assert k1 - nd in (j1 - 1, j1), (m, k1, nd, j1)
         if m > 0:  # smooth extensor response: the whole pulse shape arrives at lag n_d, not n_d +- 1
             step_avg = 0.5 * (u_rf[:-1, m] + u_rf[1:, m])

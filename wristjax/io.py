@@ -75,11 +75,14 @@ def save_figure(fig, path, dpi: int = 120) -> Path:
 
 
 def trajectory_arrays(traj, names=None) -> dict:
-    """A Trajectory as a dict of numpy arrays; per-muscle (T, M) fields split as NAME_MUSCLE."""
+    """A Trajectory as a dict of numpy arrays; per-muscle (T, M) fields split as NAME_MUSCLE, the
+    running θ extent (T, 2) as ``theta_min_so_far`` / ``theta_max_so_far``."""
     out = {}
     for field in traj.__dataclass_fields__:
         v = np.asarray(getattr(traj, field))
-        if v.ndim == 2 and names is not None:
+        if field == "theta_extent":
+            out["theta_min_so_far"], out["theta_max_so_far"] = v[..., 0], v[..., 1]
+        elif v.ndim == 2 and names is not None:
             for i, n in enumerate(names):
                 out[f"{field}_{n}"] = v[:, i]
         else:

@@ -79,4 +79,5 @@ def _run(params, inputs, k_c, theta0, n_save, save_every, dt):
     Mc = -k_c * th
     return Trajectory(t=t, theta=th, omega=om, e_n=z, e_at=z, e_a=z, e_m=z, a=z, l_m=z, l_if=z, a_if=z, eps_t=z,
                       eps_if=z, u_rf=z, F=z, moment=z, M_muscle=Mc, M_mtf=jnp.zeros_like(th),
-                      M_mte=jnp.zeros_like(th), M_p=passive_moment(th, om, jp), M_g=gravity_moment(th, jp), M_e=Me)
+                      M_mte=jnp.zeros_like(th), M_p=passive_moment(th, om, jp), M_g=gravity_moment(th, jp), M_e=Me,
+                      theta_extent=jnp.stack([lax.cummin(th), lax.cummax(th)], -1))  # over the saved samples

@@ -59,8 +59,13 @@ class Trajectory:
     ``l_m`` (CE length / l0; rigid length for the simplified model), ``l_if``,
     ``a_if``, ``eps_t`` (tendon strain), ``eps_if`` (raw sensory-region strain, negative while the
     spindle is slack; the spindle reports max(eps_if, 0)), ``u_rf``
-    (reflex output before the delay), ``F`` [N], ``moment`` [N·m] (signed).
+    (reflex output before the delay), ``F`` [N], ``moment`` [N·m] (signed); (T, 2) for
+    ``theta_extent`` [rad], the running [min, max] of θ over EVERY integration step up to each
+    sample (so an excursion between saved samples is not missed).
     Batched simulations add leading batch axes.
+
+    Check a result with :attr:`finite` and :meth:`left_range` (MODEL.md §5: outside the valid
+    range the geometry is a linear continuation, so such a run is usable but not validated).
     """
 
     t: Any
@@ -85,6 +90,18 @@ class Trajectory:
     M_p: Any
     M_g: Any
     M_e: Any
+    theta_extent: Any
+
+    @property
+    def finite(self):
+        """True where every saved state variable is finite (batched: one flag per trajectory)."""
+        ok = jnp.all(jnp.isfinite(self.theta), axis=-1) & jnp.all(jnp.isfinite(self.omega), axis=-1)
+        return ok & jnp.all(jnp.isfinite(self.theta_extent), axis=(-2, -1))
+
+    def left_range(self, params: Params):
+        """True where θ left the valid range [theta_min, theta_max] of ``params`` at any step."""
+        ext = self.theta_extent[..., -1, :]
+        return (ext[..., 0] < params.joint.theta_min) | (ext[..., 1] > params.joint.theta_max)
 
 
 Trajectory = jax.tree_util.register_dataclass(
@@ -185,7 +202,7 @@ def _rk4_step(params, inputs, variant, y, t, dt, e_pulse, u_rf_del):
     return y_new, u_avg
 
 
-def _observe(params, inputs, variant, st: State, t, e_pulse, u_rf_del):
+def _observe(params, inputs, variant, st: State, t, e_pulse, u_rf_del, extent):
     y = {n: getattr(st, n) for n in _CONT}
     u_h, e_dir, M_e = _muscle_inputs(params, inputs, t)
     e_a = e_dir + e_pulse
@@ -195,7 +212,7 @@ def _observe(params, inputs, variant, st: State, t, e_pulse, u_rf_del):
     return Trajectory(t=t, theta=st.theta, omega=st.omega, e_n=st.e_n, e_at=st.e_at, e_a=e_a, e_m=aux["e_m"],
                       a=st.a, l_m=l_m, l_if=st.l_if, a_if=st.a_if, eps_t=aux["eps_t"], eps_if=aux["eps_if"],
                       u_rf=aux["u_rf"], F=aux["F"], moment=aux["moment"], M_muscle=aux["M_muscle"], M_mtf=M_mtf,
-                      M_mte=M_mte, M_p=aux["M_p"], M_g=aux["M_g"], M_e=M_e)
+                      M_mte=M_mte, M_p=aux["M_p"], M_g=aux["M_g"], M_e=M_e, theta_extent=extent)
 
 
 def _validate_call(params, inputs, duration, dt, variant, save_every, max_frequency):
@@ -278,7 +295,7 @@ def _simulate(params, inputs, theta0, n_save, save_every, dt, variant, n_buf, n_
     mp = params.muscles
 
     def one_step(carry, k):
-        st, buf, _ = carry
+        st, buf, _, ext = carry
         t = k * dt
         u_del = buf[jnp.mod(k - nd, n_buf), cols]
         if inputs.pulses is not None:
@@ -297,17 +314,19 @@ def _simulate(params, inputs, theta0, n_save, save_every, dt, variant, n_buf, n_
         y_new, u_avg = _rk4_step(params, inputs, variant, y, t, dt, e_pulse, u_del)
         buf = buf.at[jnp.mod(k, n_buf)].set(u_avg)
         st_new = State(**y_new, e_at=e_at_new, phase=phase_new)
-        return (st_new, buf, e_pulse), None
+        ext = jnp.stack([jnp.minimum(ext[0], st_new.theta), jnp.maximum(ext[1], st_new.theta)])
+        return (st_new, buf, e_pulse, ext), None
 
     def save_block(carry, i):
         k0 = i * save_every
         carry, _ = lax.scan(one_step, carry, k0 + jnp.arange(save_every))
-        st, buf, e_pulse = carry
+        st, buf, e_pulse, ext = carry
         k = k0 + save_every
         u_del = buf[jnp.mod(k - nd, n_buf), cols]
-        return carry, _observe(params, inputs, variant, st, k * dt, e_pulse, u_del)
+        return carry, _observe(params, inputs, variant, st, k * dt, e_pulse, u_del, ext)
 
     e0 = jnp.zeros((M,), dtype)
-    obs0 = _observe(params, inputs, variant, st0, jnp.zeros((), dtype), e0, u_rf0)
-    _, obs = lax.scan(save_block, (st0, buf0, e0), jnp.arange(n_save))
+    ext0 = jnp.stack([st0.theta, st0.theta])
+    obs0 = _observe(params, inputs, variant, st0, jnp.zeros((), dtype), e0, u_rf0, ext0)
+    _, obs = lax.scan(save_block, (st0, buf0, e0, ext0), jnp.arange(n_save))
     return jax.tree.map(lambda a, b: jnp.concatenate([a[None], b], 0), obs0, obs)

@@ -533,9 +533,7 @@ def _point(params, e_af, e_ae, amplitude, frequency, k_c, t_start, *, variant, d
         _, _, status = release_equilibrium(params, e, jnp.zeros((M,), e.dtype), 0.0,
                                            "full" if variant == "full" else variant)
     m = tremor_metrics(tr.t, tr.theta, tr.omega, frequency, t_start=t_start)
-    jp = params.joint
-    ok = (jnp.all(jnp.isfinite(tr.theta)) & (jnp.max(tr.theta) < jp.theta_max) & (jnp.min(tr.theta) > jp.theta_min)
-          & jnp.isfinite(m.theta_amplitude))
+    ok = tr.finite & ~tr.left_range(params) & jnp.isfinite(m.theta_amplitude)
     return m, ok, status
 
 
