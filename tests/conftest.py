@@ -12,7 +12,11 @@ with the 3-muscle defaults reuses the same compiled program.
 
 from __future__ import annotations
 
-import jax
+from wristjax.backend import use_exact_cpu_fusions
+
+use_exact_cpu_fusions()  # before JAX starts its backend (wristjax.backend)
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 

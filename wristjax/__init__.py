@@ -3,10 +3,13 @@
 Model: Bó, Poignet, Zhang & Ang, "FES-controlled co-contraction strategies for
 pathological tremor compensation" (IROS 2009), with the decisions of MODEL.md.
 The library never changes JAX's global configuration: enable float64 yourself
-(``jax.config.update("jax_enable_x64", True)``) for solves and tests.
+(``jax.config.update("jax_enable_x64", True)``) for solves and tests, and call
+:func:`use_exact_cpu_fusions` before the first computation on a CPU (a precision bug of XLA's
+CPU backend in batches of >= 4,096, :mod:`wristjax.backend`).
 """
 
 from . import activation, curves, fes, geometry, joint, muscle, solvers  # noqa: F401
+from .backend import use_exact_cpu_fusions
 from .inputs import PulseTrain, Signal, constant, make_inputs, sampled, sinusoid, sum_of_sinusoids
 from .model import VARIANTS, State, net_moment_static
 from .params import (

@@ -41,6 +41,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from .backend import use_exact_cpu_fusions  # noqa: PLC0415
+
+    use_exact_cpu_fusions()  # before JAX starts its backend (wristjax.backend)
     import jax  # noqa: PLC0415
 
     if not args.float32:
