@@ -17,6 +17,7 @@ from pathlib import Path
 
 import jax
 
+from .backend import use_exact_cpu_fusions
 from .progress import enable_console
 
 COMMANDS = ("run", "simulate", "sweep", "tremor", "fit")
@@ -43,6 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    use_exact_cpu_fusions()  # before JAX starts its backend (wristjax.backend)
     parser = build_parser()
     args = parser.parse_args(argv)
     if not args.float32:

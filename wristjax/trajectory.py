@@ -6,6 +6,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import jax
+import jax.numpy as jnp
+
+from .params import Params
 
 __all__ = ["Trajectory", "DEFAULT_DT"]
 
@@ -23,8 +26,13 @@ class Trajectory:
     ``l_m`` (CE length / l0; rigid length for the simplified model), ``l_if``,
     ``a_if``, ``eps_t`` (tendon strain), ``eps_if`` (raw sensory-region strain, negative while the
     spindle is slack; the spindle reports max(eps_if, 0)), ``u_rf``
-    (reflex output before the delay), ``F`` [N], ``moment`` [N·m] (signed).
+    (reflex output before the delay), ``F`` [N], ``moment`` [N·m] (signed); (T, 2) for
+    ``theta_extent`` [rad], the running [min, max] of θ over EVERY integration step up to each
+    sample (so an excursion between saved samples is not missed).
     Batched simulations add leading batch axes.
+
+    Check a result with :attr:`finite` and :meth:`left_range` (MODEL.md §5: outside the valid
+    range the geometry is a linear continuation, so such a run is usable but not validated).
     """
 
     t: Any
@@ -49,6 +57,18 @@ class Trajectory:
     M_p: Any
     M_g: Any
     M_e: Any
+    theta_extent: Any
+
+    @property
+    def finite(self):
+        """True where every saved state variable is finite (batched: one flag per trajectory)."""
+        ok = jnp.all(jnp.isfinite(self.theta), axis=-1) & jnp.all(jnp.isfinite(self.omega), axis=-1)
+        return ok & jnp.all(jnp.isfinite(self.theta_extent), axis=(-2, -1))
+
+    def left_range(self, params: Params):
+        """True where θ left the valid range [theta_min, theta_max] of ``params`` at any step."""
+        ext = self.theta_extent[..., -1, :]
+        return (ext[..., 0] < params.joint.theta_min) | (ext[..., 1] > params.joint.theta_max)
 
 
 Trajectory = jax.tree_util.register_dataclass(
