@@ -19,10 +19,9 @@ def run(quick: bool = True) -> dict:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    from wristjax.backend import use_exact_cpu_fusions  # noqa: PLC0415
 
-from wristjax.backend import use_exact_cpu_fusions  # noqa: E402
-
-use_exact_cpu_fusions()  # before JAX starts its backend (wristjax.backend)
+    use_exact_cpu_fusions()  # before JAX starts its backend (wristjax.backend)
     import wristjax as wj
 
     from . import reference_numpy as ref
