@@ -76,8 +76,8 @@ def hlo_flops(text: str) -> dict:
     """Flops and transcendentals of an optimised HLO module, with while-loop trip counts applied.
 
     Returns dict(flops, transcendentals, unknown_trip_loops) where flops counts elementwise
-    arithmetic (1 per element), ``dot`` (2·M·N·K from the operand shapes), ``reduce`` (1 per
-    input element); transcendentals (exp, log, pow, ...) are counted separately, as XLA does.
+    arithmetic (1 per element), ``dot`` (2·M·N·K from the operand shapes), ``reduce`` and
+    ``reduce-window`` (1 per input element); transcendentals (exp, log, pow, ...) are counted separately, as XLA does.
     """
     comps, entry = _parse_hlo(text)
     memo = {}
@@ -112,7 +112,7 @@ def hlo_flops(text: str) -> dict:
                             if c:
                                 k *= dl[int(c)]
                 f += 2.0 * n * k
-            elif op == "reduce":
+            elif op in ("reduce", "reduce-window"):  # (a tree reduction's first level is a reduce-window)
                 ops = re.findall(r"%([\w.\-]+)", rest)
                 if ops and ops[0] in shapes:
                     f += _elements(shapes[ops[0]])

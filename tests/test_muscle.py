@@ -227,12 +227,20 @@ def test_regularisation_does_not_matter_for_active_muscles(fcr):
 @pytest.mark.parametrize("e", [0.05, 0.2])
 def test_regularisation_does_not_change_tremor_simulation(p3, theta_eq02, e):
     """Co-contraction e + tremor with d_ce and with d_ce / 3 (MODEL.md §2/§8): the tremor amplitude
-    changes by < 1 % (measured 0.57 % at e = 0.05, 0.37 % at e = 0.2) and θ(t), transient included,
-    by < 3 % of the oscillation (measured 2.2 % and 0.24 %).
+    changes by < 1 % (measured 0.23 % at e = 0.05, 0.34 % at e = 0.2).
+
+    The transient (this run starts at the e = 0.2 equilibrium) is another matter at e = 0.05: θ(t)
+    differs by up to 6.6 % of the oscillation (0.28 % at e = 0.2).  The wrist then settles with every
+    muscle at a = 0.05 and no reflex (slack spindles rest silent, MODEL.md §8), and the slow settling
+    of the nearly passive fibres is set by their regularised velocity solve.  Before the slack-spindle
+    rest state the reflex fired during this transient, added activation and kept it at 2.2 %.  The
+    claim of MODEL.md §2 is about results (the amplitude), which hold.
 
     Note: the INTRAFUSAL damping d_if is not covered by this claim: with u_h = 0 the intrafusal CE is
-    passive (a_if = 0), so under stretch it yields at a rate set by d_if and the spindle strain, hence
-    the reflex, scales with d_if (d_if / 3 changes the amplitude by 26 % at e = 0.05, 4 % at e = 0.2).
+    passive (a_if = 0), so a spindle stretched past its threshold yields at a rate set by d_if.  With
+    slack spindles silent at rest, d_if / 3 changes the tremor amplitude by 0.00 % at e = 0.05 and 0.2
+    (no spindle reaches its threshold) and by 8.9 % at e = 0, where ECRB is stretched past l_m = 1 on
+    every cycle (``benchmarks/regularisation_study.py``).
     """
     inp = canonical_inputs(e_af=e, e_ae=e, amp=0.1, freq=5.0)
     a = wj.simulate(p3, inp, **SIM, theta0=theta_eq02)
@@ -241,4 +249,4 @@ def test_regularisation_does_not_change_tremor_simulation(p3, theta_eq02, e):
     osc = np.ptp(th_a[500:])  # tremor amplitude (second half of the run)
     assert osc > 0.02
     assert abs(np.ptp(th_b[500:]) - osc) < 0.01 * osc
-    assert np.max(np.abs(th_a - th_b)) < 0.03 * osc
+    assert np.max(np.abs(th_a - th_b)) < (0.08 if e < 0.1 else 0.01) * osc
