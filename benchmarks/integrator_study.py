@@ -13,8 +13,9 @@ A. Delay-free full model (reflex gains k_rfs = k_rfd = 0; tau_d set to 40 ms so 
    {4, 2, 1, 0.5, 0.2, 0.1, 0.05} ms on a common 2 ms grid (4 ms for dt = 4 ms).
 B. Smooth run (release 0.15 rad from the equilibrium, 40 ms, no tremor: no velocity changes
    sign, so the f_v kink at v = 0 is never crossed): observed order of RK4.
-C. With the delayed reflex (default delays, 25.8 / 28.6 ms), low co-contraction 0.05 where the
-   spindles fire during the tremor: error vs RK4 at dt = 0.025 ms for dt in {0.2, 0.1, 0.05} ms.
+C. With the delayed reflex (default delays, 25.8 / 28.6 ms): no FES (e = 0, where ECRB's spindle is
+   stretched past its threshold on every cycle), e = 0.05 (every spindle stays slack and silent) and
+   e = 0.2 with taut spindles (u_gamma = 0.05): error vs RK4 at dt = 0.025 ms for dt in {0.2, 0.1, 0.05} ms.
 D. Stability at low activation: e in {0, 0.01, 0.05, 0.2}, the section-A run, largest dt whose
    error against RK4 at 0.05 ms stays below 1e-3 rad (and finite).
 """
@@ -204,23 +205,28 @@ def run(quick: bool = False) -> dict:
               "exists).", "",
               "| e | θ* (rad) | max u_rf | dt (ms) | max abs θ error (rad) | max abs l_m error (l0) "
               "| run time per simulated s (s) |", "|---|---|---|---|---|---|---|"]
-    for ec in (0.05, 0.2):
-        th_c = _equilibrium(p0, ec)
+    # Slack spindles rest silent at l_if = 1 (MODEL.md §8): with u_h = u_gamma = 0 only ECRB, which rests
+    # near its threshold (l_m ≈ 0.98), is stretched past it, and only with little co-contraction (e = 0).
+    # Taut spindles (u_gamma = 0.05) fire on every cycle at any co-contraction.
+    cases_c = (("0", 0.0, p0), ("0.05", 0.05, p0), ("0.2, u_gamma 0.05", 0.2, p0.replace(u_gamma=0.05)))
+    for tag, ec, pc in cases_c:
+        th_c = _equilibrium(pc, ec)
         inp_c = _inputs(ec)
-        ref_c, _, _ = _run(p0, inp_c, 2.5e-5, th_c)
+        ref_c, _, _ = _run(pc, inp_c, 2.5e-5, th_c)
         urf_max = float(np.max(np.asarray(ref_c.u_rf)))
         errs_c = []
         for dt in dts_c:
-            tr, c, r = _run(p0, inp_c, dt, th_c)
+            tr, c, r = _run(pc, inp_c, dt, th_c)
             eth, elm = _err(tr, ref_c.theta, ref_c.l_m, 1)
             errs_c.append(eth)
-            lines.append(f"| {ec} | {th_c:.4f} | {urf_max:.3f} | {dt * 1e3:g} | {eth:.2e} | {elm:.2e} | {r:.3f} |")
-            print(f"C e={ec} dt={dt * 1e3:g} ms: max|dθ|={eth:.3e}")
+            lines.append(f"| {tag} | {th_c:.4f} | {urf_max:.3f} | {dt * 1e3:g} | {eth:.2e} | {elm:.2e} | {r:.3f} |")
+            print(f"C e={tag} dt={dt * 1e3:g} ms: max|dθ|={eth:.3e} (max u_rf {urf_max:.3f})")
         sl_c = _order(dts_c, errs_c)
-        res["checks"][f"C_slope_e{ec}"] = sl_c
-        res["checks"][f"C_theta_err_at_0.2ms_rad_e{ec}"] = errs_c[0]
-        lines.append(f"| {ec} | | | slope | **{sl_c:.2f}** | | |")
-    lines += ["", "Order ≈ 2, not 4: the spindle's slack/taut switch (ε⁺ has a kink) and the clip of eq. (12) are "
+        key = tag.replace(", u_gamma ", "_ug")
+        res["checks"][f"C_slope_e{key}"] = sl_c
+        res["checks"][f"C_theta_err_at_0.2ms_rad_e{key}"] = errs_c[0]
+        lines.append(f"| {tag} | | | slope | **{sl_c:.2f}** | | |")
+    lines += ["", "Where a spindle fires, order ≈ 2, not 4: the spindle's slack/taut switch (ε⁺ has a kink) and the clip of eq. (12) are "
               "crossed every tremor cycle, and the delay line holds one value per step.  The dynamic reflex term is "
               "averaged exactly over each step (Δε⁺/dt); before that fix (commit 'simulate: exact step average of the "
               "dynamic reflex term') the e = 0.05 error at 0.2 ms was 2.45e-3 rad with order ≈ 1.8.", ""]
