@@ -3,7 +3,7 @@
 * ``wristjax.sensitivity.global_sensitivity``: Sobol indices of k_c along C0 over the
   dossier ranges; N (k + 2) model evaluations in one vmapped call (N = 32 quick, 256
   full).  Compile and run reported apart (the run includes the bootstrap).
-* The zero-torque curve: ``wristjax.equilibrium.zero_torque_curve(params, n=201)`` when
+* The zero-torque curve: ``wristjax.statics.zero_torque_curve(params, n=201)`` when
   it exists, else ``wristjax.sensitivity.zero_torque_points`` on 201 arc lengths.
 """
 
@@ -18,6 +18,9 @@ def run(quick: bool = True) -> dict:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    from wristjax.backend import use_exact_cpu_fusions  # noqa: PLC0415
+
+    use_exact_cpu_fusions()  # before JAX starts its backend (wristjax.backend)
     import wristjax as wj
     from wristjax import sensitivity as S
 
@@ -28,7 +31,7 @@ def run(quick: bool = True) -> dict:
 
     # ---- zero-torque curve ----
     try:
-        from wristjax import equilibrium as E
+        from wristjax import statics as E
 
         zt = getattr(E, "zero_torque_curve", None)
         if zt is not None:

@@ -9,7 +9,7 @@ uniform in [4.5, 6.5] Hz, phase uniform in (-π, π]; co-contraction e_af = e_ae
 F0, b_p and k_p each 10-30 % off (random sign; J known) and frees F0 (scale), b_p, k_p, the
 tremor amplitude, frequency and phase and the bias.  LM (50-step limit) from (a) the default drive
 start (frequency at the spectral peak, amplitude 0.05 N·m, phase 0) and (b)
-:func:`wristjax.varpro.linear_drive_start`.  Reported: loss at the truth, final loss, status, steps.
+:func:`wristjax.inference.varpro.linear_drive_start`.  Reported: loss at the truth, final loss, status, steps.
 Not the issue's Fig. 3-type full-model 6 s protocol (too slow for this machine).
 """
 
@@ -28,9 +28,9 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 import wristjax as wj  # noqa: E402
-from wristjax.fit import make_problem  # noqa: E402
-from wristjax.recording import sinusoid_protocol, synthetic_recording  # noqa: E402
-from wristjax.varpro import linear_drive_start  # noqa: E402
+from wristjax.data import sinusoid_protocol, synthetic_recording  # noqa: E402
+from wristjax.inference import make_problem  # noqa: E402
+from wristjax.inference.varpro import linear_drive_start  # noqa: E402
 
 FREE = ["F0", "b_p", "k_p", "tremor_amplitude", "tremor_frequency", "tremor_phase", "bias"]
 

@@ -30,11 +30,15 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+from wristjax.backend import use_exact_cpu_fusions  # noqa: E402
+
+use_exact_cpu_fusions()  # before JAX starts its backend (wristjax.backend)
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import wristjax as wj  # noqa: E402
-from wristjax.recording import fig3_protocol, sinusoid_protocol, synthetic_recording  # noqa: E402
+from wristjax.data import fig3_protocol, sinusoid_protocol, synthetic_recording  # noqa: E402
 
 OUT = ROOT / "tests" / "data"
 NOISE = dict(noise_std=0.02, bias=0.01, bias_walk=0.002)

@@ -13,16 +13,11 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from wristjax.drive import TremorDrive, sample_drive  # noqa: E402
-from wristjax.episodes import (  # noqa: E402
-    detect_episodes,
-    frame_spectra,
-    frequency_distribution,
-    half_power_band,
-    welch_psd,
-)
-from wristjax.imu import load_imu  # noqa: E402
-from wristjax.plotting_imu import plot_episodes  # noqa: E402
+from wristjax.data.episodes import detect_episodes, frequency_distribution  # noqa: E402
+from wristjax.data.imu import load_imu  # noqa: E402
+from wristjax.plotting import plot_episodes  # noqa: E402
+from wristjax.signal import frame_spectra, half_power_band, welch_psd  # noqa: E402
+from wristjax.tremor.stochastic import TremorDrive, sample_drive  # noqa: E402
 
 REAL = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "paradigma_ppp_watch" / "gyroscope_0_365s.csv"
 FS = 100.0

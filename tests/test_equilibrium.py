@@ -12,8 +12,8 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import wristjax as wj  # noqa: E402
-from wristjax.equilibrium import AT_EXTENSION_LIMIT, AT_FLEXION_LIMIT, CONVERGED, FAILED  # noqa: E402
-from wristjax.geometry import moment_arm_slope  # noqa: E402
+from wristjax.statics import AT_EXTENSION_LIMIT, AT_FLEXION_LIMIT, CONVERGED, FAILED  # noqa: E402
+from wristjax.physics.geometry import moment_arm_slope  # noqa: E402
 from wristjax.model import channel_to_muscles, net_moment_static  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -86,8 +86,12 @@ def test_implicit_vs_finite_difference_and_naive(emap):
     th, ef, ee = emap.theta, emap.e_af, emap.e_ae
     ki = wj.stiffness(P, th, ef, ee, method="implicit")
     kf = wj.stiffness(P, th, ef, ee, method="fd", fd_step=1e-4)
+    # at the range ends (points resting at a limit) L_MT is only C¹ (its linear continuation starts
+    # there, MODEL.md §5): a central difference straddles that kink, the implicit rule takes the inside
+    inside = np.abs(np.asarray(th)) < 1.22 - 2e-4
+    assert inside.sum() > 0.5 * inside.size
     for k in ("k_mtf", "k_mte", "k_c", "k_total"):
-        err = np.max(np.abs(np.asarray(ki[k]) - np.asarray(kf[k])))
+        err = np.max(np.abs(np.asarray(ki[k]) - np.asarray(kf[k]))[inside])
         assert err < 1e-6, (k, err)  # measured ~1e-8 N·m/rad: the O(h²) error of the central difference
     np.testing.assert_allclose(np.asarray(ki["k_c"]), np.asarray(emap.k_c), atol=1e-10)
     # k_c = Σ k_mt r² - Σ F dr/dθ exactly; the geometric term is not negligible
@@ -166,8 +170,8 @@ def test_float32_map_uses_a_dtype_aware_tolerance(emap):
     assert np.asarray(m32.converged).sum() >= 5
     assert np.max(np.abs(np.asarray(m32.theta, np.float64) - np.asarray(m64.theta))) < 1e-4
     conv = np.asarray(m64.converged)
-    assert np.max(np.asarray(m32.residual)[conv]) <= wj.equilibrium.default_tol(jnp.float32)
-    assert wj.equilibrium.default_tol(jnp.float64) == pytest.approx(1.49e-8, rel=1e-2)
+    assert np.max(np.asarray(m32.residual)[conv]) <= wj.default_tol(jnp.float32)
+    assert wj.default_tol(jnp.float64) == pytest.approx(1.49e-8, rel=1e-2)
 
 
 def test_bad_inputs_raise_naming_argument():

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wristjax.imu import Events, load_events, load_imu, tremor_axis
-from wristjax.recording import Recording
+from wristjax.data import Recording
+from wristjax.data.imu import Events, load_events, load_imu, tremor_axis
 
 REPO = Path(__file__).resolve().parents[1]
 #: the shipped real trace, relative to the repository root (not copied into the repo)

@@ -94,7 +94,7 @@ def test_local_sensitivity_matches_finite_differences(params, spec3, local_simpl
     np.testing.assert_allclose(r.S[:, 1], r.dy_dlogp[:, 1] / r.values[:, 1:2], rtol=1e-12)
     # k_joint - k_c = dM_p/dθ - dM_g/dθ, so k_p ∂/∂k_p of the difference is k_p itself plus the
     # curvature of the passive and gravity terms times the shift of θ* (a physics identity)
-    from wristjax.joint import gravity_moment, passive_moment
+    from wristjax.physics.joint import gravity_moment, passive_moment
 
     i = spec3.index("k_p")
     d = r.dy_dlogp[:, 2, i] - r.dy_dlogp[:, 1, i]
@@ -140,7 +140,7 @@ def test_zero_torque_sensitivity_matches_fd(params, spec3):
         e_a = channel_to_muscles(params, jnp.asarray([ef, ee]))
         assert abs(float(net_moment_static(params, 0.0, e_a, jnp.zeros(3), 0.0, "simplified"))) < 1e-8
     # FD: hold e_af, re-solve e_ae on perturbed parameters
-    f = jax.jit(jax.vmap(lambda z, e: ws._kc_on_c0(ws.scale_params(params, spec3, z), e, jnp.zeros(3),
+    f = jax.jit(jax.vmap(lambda z, e: ws.c0_values(ws.scale_params(params, spec3, z), e, jnp.zeros(3),
                                                     "simplified")[0], in_axes=(None, 0)))
     e_af = jnp.asarray(r.points[:, 0])
     h = 1e-5
@@ -178,6 +178,24 @@ def test_saltelli_sample_structure():
         ws.saltelli_sample(jax.random.PRNGKey(0), 1, 3)
 
 
+def test_sobol_sequence_matches_scipy_and_scrambling_keeps_the_net():
+    from scipy.stats import qmc
+
+    from wristjax.sensitivity.qmc import sobol_points
+
+    for d in (1, 3, 24, 64):  # unscrambled: SciPy's Sobol (same Joe-Kuo numbers, Gray-code order)
+        np.testing.assert_array_equal(sobol_points(256, d), qmc.Sobol(d, scramble=False).random(256))
+    X = sobol_points(1024, 8, seed=5)
+    assert np.all((X > 0) & (X < 1))
+    for j in range(8):  # a (0, 10, 1)-net in each dimension: one point in each interval of width 1/1024
+        assert np.bincount((X[:, j] * 1024).astype(int), minlength=1024).max() == 1
+    assert not np.array_equal(X, sobol_points(1024, 8, seed=6))
+    # the Saltelli design from it: pairs of A and B columns are 2-D nets too (16 x 16 cells, 4 points each)
+    S = np.asarray(ws.saltelli_sample(jax.random.PRNGKey(2), 1024, 3))
+    H = np.histogram2d(S[:1024, 0], S[1024:2048, 0], bins=16, range=[[0, 1], [0, 1]])[0]
+    assert H.min() == H.max() == 4
+
+
 def test_sobol_indices_ishigami_and_linear():
     n, k = 8192, 3
     X = ws.saltelli_sample(jax.random.PRNGKey(3), n, k)
@@ -206,13 +224,20 @@ def test_sobol_indices_ishigami_and_linear():
         ws.sobol_indices(Y[:-1], n, k)
 
 
-def test_sobol_drops_nonfinite_rows():
+def test_sobol_drops_nonfinite_rows_per_output():
     n, k = 200, 2
     X = np.asarray(ws.saltelli_sample(jax.random.PRNGKey(0), n, k))
     Y = X[:, 0] + 0.1 * X[:, 1]
-    Y[3] = np.nan  # a failed evaluation in A
-    res = ws.sobol_indices(Y, n, k, n_boot=10)
-    assert res.n_dropped == 1 and np.all(np.isfinite(res.S1))
+    Y2 = np.stack([Y, Y.copy()], 1)
+    Y2[3, 1] = np.nan  # a failed evaluation of output 1 in A
+    Y2[2 * n + 5, 1] = np.inf  # and one in A_B^(1): base row 5
+    res = ws.sobol_indices(Y2, n, k, n_boot=10)
+    np.testing.assert_array_equal(res.n_dropped, [0, 2])
+    assert np.all(np.isfinite(res.S1)) and np.all(np.isfinite(res.ST))
+    # output 0 keeps every row: the same indices as estimated alone
+    alone = ws.sobol_indices(Y, n, k, n_boot=10)
+    np.testing.assert_allclose(res.S1[0], alone.S1[0], rtol=1e-12)
+    np.testing.assert_allclose(res.ST[0], alone.ST[0], rtol=1e-12)
 
 
 def test_global_ranges_table_is_consistent(params):
@@ -261,7 +286,7 @@ def test_full_model_kc_sensitivity_matches_fd_and_equilibrium(params):
     u = [0.5]
     r = ws.zero_torque_sensitivity(params, u, spec=spec)
     base = ws.zero_torque_stiffness(params, u)
-    from wristjax import equilibrium as weq
+    from wristjax import statics as weq
 
     k = weq.stiffness(params, 0.0, base["e_af"], base["e_ae"])["k_c"]
     np.testing.assert_allclose(base["k_c"], np.asarray(k), rtol=1e-6)
@@ -270,7 +295,7 @@ def test_full_model_kc_sensitivity_matches_fd_and_equilibrium(params):
         dz = np.zeros(len(spec))
         dz[i] = h
         # hold the point's e_af (as zero_torque_sensitivity does) and re-solve e_ae
-        f = jax.jit(lambda z: ws._kc_on_c0(ws.scale_params(params, spec, z), jnp.asarray(base["e_af"][0]),
+        f = jax.jit(lambda z: ws.c0_values(ws.scale_params(params, spec, z), jnp.asarray(base["e_af"][0]),
                                            jnp.zeros(3))[0])
         fd = (np.asarray(f(jnp.asarray(dz))) - np.asarray(f(jnp.asarray(-dz)))) / (2 * h)
         np.testing.assert_allclose(r.dy_dlogp[0, :, i], fd, rtol=1e-3, atol=1e-6)
@@ -289,12 +314,12 @@ def test_fisher_information_window_ad_matches_fd(params):
     dtype = jnp.float64
     args = (jnp.asarray(pr[1].start, dtype), jnp.asarray(pr[1].end, dtype), jnp.asarray(0.1, dtype),
             jnp.asarray(0.2, dtype), jnp.asarray(5.0, dtype), spec, 0.2, 2e-4, 25, 143, "fwd")
-    om, J = ws._rate_jacobian(params, *args)
+    om, J = ws.rate_jacobian(params, *args)
     h = 1e-5
     for i in range(3):
         dz = np.zeros(3)
         dz[i] = h
-        op, _ = ws._rate_jacobian(ws.scale_params(params, spec, dz), *args)
-        omn, _ = ws._rate_jacobian(ws.scale_params(params, spec, -dz), *args)
+        op, _ = ws.rate_jacobian(ws.scale_params(params, spec, dz), *args)
+        omn, _ = ws.rate_jacobian(ws.scale_params(params, spec, -dz), *args)
         fd = (np.asarray(op) - np.asarray(omn)) / (2 * h)
         np.testing.assert_allclose(np.asarray(J)[..., i], fd, rtol=1e-3, atol=1e-4 * np.abs(fd).max())

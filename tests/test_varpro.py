@@ -12,8 +12,8 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import wristjax as wj  # noqa: E402
-from wristjax.recording import sinusoid_protocol, synthetic_recording  # noqa: E402
-from wristjax.varpro import linear_drive_start  # noqa: E402
+from wristjax.data import sinusoid_protocol, synthetic_recording  # noqa: E402
+from wristjax.inference.varpro import linear_drive_start  # noqa: E402
 
 TRUE = dict(tremor_amplitude=0.1, tremor_frequency=5.3, tremor_phase=0.7)
 NOISE = 0.02

@@ -33,6 +33,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .physics.geometry import FIT_RANGE
+
 __all__ = [
     "MuscleParams",
     "JointParams",
@@ -164,8 +166,6 @@ PARAMETER_TABLE: list[dict[str, Any]] = [
          meaning="gain of eq. (11) while a pulse is on (u_a > e_at)"),
     dict(name="T_ea_rise", group="muscle", default=0.0005, unit="s", confidence="ASSUMED",
          source="dossier §8 (pulse-scale rise)", meaning="time constant of eq. (11) while a pulse is on"),
-    dict(name="k_ea_fall", group="muscle", default=1.0, unit="-", confidence="ASSUMED",
-         source="dossier §8", meaning="gain of eq. (11) between pulses (multiplies u_a = 0)"),
     dict(name="T_ea_fall", group="muscle", default=0.040, unit="s", confidence="ASSUMED",
          source="dossier §8 (twitch relaxation scale)", meaning="time constant of eq. (11) between pulses"),
     # --- spindle and reflex, eq. (12) ---
@@ -212,9 +212,9 @@ PARAMETER_TABLE: list[dict[str, Any]] = [
          meaning="forearm orientation: 0 = pronated (gravity flexes), π/2 = neutral, π = supinated"),
     dict(name="elevation", group="joint", default=0.0, unit="rad", confidence="ASSUMED",
          source="MODEL.md §5", meaning="forearm elevation above horizontal (φ in M_g = m g d cos(θ+φ))"),
-    dict(name="theta_min", group="joint", default=-1.22, unit="rad", confidence="EXACT",
+    dict(name="theta_min", group="joint", default=FIT_RANGE[0], unit="rad", confidence="EXACT",
          source="OpenSim model coordinate range (dossier §10)", meaning="extension limit of the valid range"),
-    dict(name="theta_max", group="joint", default=1.22, unit="rad", confidence="EXACT",
+    dict(name="theta_max", group="joint", default=FIT_RANGE[1], unit="rad", confidence="EXACT",
          source="OpenSim model coordinate range (dossier §10)", meaning="flexion limit of the valid range"),
 ]
 
@@ -223,10 +223,13 @@ JOINT_FIELDS: tuple[str, ...] = tuple(r["name"] for r in PARAMETER_TABLE if r["g
 UNITS: dict[str, str] = {r["name"]: r["unit"] for r in PARAMETER_TABLE}
 _ROW = {r["name"]: r for r in PARAMETER_TABLE}
 
+#: fields of earlier parameter files that are read and ignored (why), so old files stay loadable
+RETIRED_FIELDS = {"k_ea_fall": "the gain of eq. (11) between pulses multiplies u_a = 0: it never had an effect"}
+
 # Fields whose value may be zero or negative (everything else must be > 0).
-_MAY_BE_ZERO = {"u_gamma", "k_rfs", "k_rfd", "d_ce", "d_if", "l_shft", "k_p", "b_p", "k_pg_f",
+MAY_BE_ZERO = {"u_gamma", "k_rfs", "k_rfd", "d_ce", "d_if", "l_shft", "k_p", "b_p", "k_pg_f",
                 "k_pg_e", "k_pe_f", "k_pe_e", "m_h", "d_h", "g", "pronation"}
-_MAY_BE_NEGATIVE = {"lmt_coef", "elevation", "theta_min", "pronation"}
+MAY_BE_NEGATIVE = {"lmt_coef", "elevation", "theta_min", "pronation"}
 
 
 def _dataclass_pytree(cls, meta=()):
@@ -270,7 +273,6 @@ class MuscleParams:
     x_slope: Any
     k_ea_rise: Any
     T_ea_rise: Any
-    k_ea_fall: Any
     T_ea_fall: Any
     phi_if: Any
     eps0_if: Any
@@ -450,9 +452,9 @@ def validate_params(params: Params) -> None:
 def _check_values(label, name, x):
     if not np.all(np.isfinite(x)):
         raise ValueError(f"{label} contains NaN or infinite values: {x}")
-    if name in _MAY_BE_NEGATIVE:
+    if name in MAY_BE_NEGATIVE:
         return
-    if name in _MAY_BE_ZERO:
+    if name in MAY_BE_ZERO:
         if np.any(x < 0):
             raise ValueError(f"{label} must be >= 0, got {x}")
     elif np.any(x <= 0):
@@ -490,7 +492,7 @@ def save_params(params: Params, path) -> None:
         "# Symbols follow Bó et al. and ../shared/MODEL.md §8; comments give unit and confidence.",
         "",
         "[meta]",
-        f"format = \"wristjax-params-1\"",
+        "format = \"wristjax-params-1\"",
         f"muscles = {_fmt(list(mp.names))}",
         "",
         "[joint]",
@@ -563,7 +565,7 @@ def load_params(path, dtype=None) -> Params:
                 mv[k].append([_as_float(p, f"muscles.{n}.lmt_coef", u) for u in v])
             else:
                 mv[k].append(_as_float(p, f"muscles.{n}.{k}", tab[k]))
-        extra = set(tab) - set(MUSCLE_FIELDS) - {"role", "channel"}
+        extra = set(tab) - set(MUSCLE_FIELDS) - {"role", "channel"} - set(RETIRED_FIELDS)
         if extra:
             raise ValueError(f"{p}: unknown field(s) in [muscles.{n}]: {sorted(extra)}")
     mp = MuscleParams(**{k: jnp.asarray(np.array(v, dtype=np.float64), dtype=dtype) for k, v in mv.items()},

@@ -14,7 +14,8 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from .joint import gravity_moment, passive_moment
+from .physics.joint import gravity_moment, passive_moment
+from .trajectory import Trajectory
 
 __all__ = ["simulate_reduced"]
 
@@ -44,8 +45,6 @@ def simulate_reduced(params, inputs, k_c, *, duration: float, dt: float, theta0=
 
 @partial(jax.jit, static_argnums=(4, 5, 6))
 def _run(params, inputs, k_c, theta0, n_save, save_every, dt):
-    from .simulate import Trajectory  # noqa: PLC0415
-
     jp = params.joint
     dtype = jnp.result_type(jp.J)
     th0 = jnp.zeros((), dtype) if theta0 is None else jnp.asarray(theta0, dtype)
@@ -79,4 +78,5 @@ def _run(params, inputs, k_c, theta0, n_save, save_every, dt):
     Mc = -k_c * th
     return Trajectory(t=t, theta=th, omega=om, e_n=z, e_at=z, e_a=z, e_m=z, a=z, l_m=z, l_if=z, a_if=z, eps_t=z,
                       eps_if=z, u_rf=z, F=z, moment=z, M_muscle=Mc, M_mtf=jnp.zeros_like(th),
-                      M_mte=jnp.zeros_like(th), M_p=passive_moment(th, om, jp), M_g=gravity_moment(th, jp), M_e=Me)
+                      M_mte=jnp.zeros_like(th), M_p=passive_moment(th, om, jp), M_g=gravity_moment(th, jp), M_e=Me,
+                      theta_extent=jnp.stack([lax.cummin(th), lax.cummax(th)], -1))  # over the saved samples

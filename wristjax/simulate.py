@@ -18,20 +18,16 @@ Everything is a pure function of (params, inputs): it vmaps over both.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from functools import partial
-from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from .fes import spatial_recruitment, temporal_step
 from .inputs import Inputs
-from .joint import gravity_moment, passive_moment
 from .model import (
-    VARIANTS,
+    SIMULATE_VARIANTS,
     State,
     channel_to_muscles,
     check_variant,
@@ -39,56 +35,16 @@ from .model import (
     muscle_steady_states,
     state_rates,
 )
-from .muscle import spindle_strain
 from .params import Params, validate_params
-from .statics import release_equilibrium
+from .physics.fes import spatial_recruitment, temporal_step
+from .physics.muscle import spindle_strain
+from .reduced import simulate_reduced
+from .statics.release import release_equilibrium
+from .trajectory import DEFAULT_DT, Trajectory
 
 __all__ = ["Trajectory", "simulate", "initial_state", "DEFAULT_DT", "delay_steps"]
 
-DEFAULT_DT = 2e-4  # s; from the integrator study (README)
 _CONT = ("theta", "omega", "e_n", "a", "l_m", "l_if", "a_if")
-
-
-@dataclass(frozen=True)
-class Trajectory:
-    """Simulation output, sampled every ``save_every`` steps (T samples, t[0] = 0).
-
-    Shapes: (T,) for ``t`` [s], ``theta`` [rad], ``omega`` [rad/s], ``M_muscle``,
-    ``M_mtf``, ``M_mte``, ``M_p``, ``M_g``, ``M_e`` [N·m]; (T, M) per muscle for
-    ``e_n``, ``e_at``, ``e_a`` (FES excitation), ``e_m`` (total excitation), ``a``,
-    ``l_m`` (CE length / l0; rigid length for the simplified model), ``l_if``,
-    ``a_if``, ``eps_t`` (tendon strain), ``eps_if`` (raw sensory-region strain, negative while the
-    spindle is slack; the spindle reports max(eps_if, 0)), ``u_rf``
-    (reflex output before the delay), ``F`` [N], ``moment`` [N·m] (signed).
-    Batched simulations add leading batch axes.
-    """
-
-    t: Any
-    theta: Any
-    omega: Any
-    e_n: Any
-    e_at: Any
-    e_a: Any
-    e_m: Any
-    a: Any
-    l_m: Any
-    l_if: Any
-    a_if: Any
-    eps_t: Any
-    eps_if: Any
-    u_rf: Any
-    F: Any
-    moment: Any
-    M_muscle: Any
-    M_mtf: Any
-    M_mte: Any
-    M_p: Any
-    M_g: Any
-    M_e: Any
-
-
-Trajectory = jax.tree_util.register_dataclass(
-    Trajectory, data_fields=list(Trajectory.__dataclass_fields__), meta_fields=[])
 
 
 def delay_steps(params: Params, dt: float) -> np.ndarray:
@@ -142,6 +98,13 @@ def initial_state(params: Params, inputs: Inputs, *, variant: str = "full", thet
 
 
 _RK4_A = np.array([0.0, 0.5, 0.5, 1.0])  # stage offsets (c_i = a_i for classical RK4)
+# The inputs of the last stage are read just inside the step (at t + (1 - 2^-20) dt): a held input
+# (a recording's columns, a gate) that switches exactly at the end of a step belongs to the NEXT
+# step; read at t + dt it leaked one stage of the new value into the old step, an O(dt) error per
+# switch (a first-order error of 2e-3 rad/s rms at dt = 0.2 ms on a bursting FES recording, against
+# the reference's delay equation integrated with breaks at the switches).  For continuous inputs
+# the shift is a relative 1e-6 of a step: far below RK4's own error.
+_RK4_C_INPUT = np.array([0.0, 0.5, 0.5, 1.0 - 2.0 ** -20])
 _RK4_B = np.array([1.0, 2.0, 2.0, 1.0]) / 6.0
 
 
@@ -158,15 +121,15 @@ def _rk4_step(params, inputs, variant, y, t, dt, e_pulse, u_rf_del):
 
     def stage(carry, cb):
         acc, k_prev, e_acc = carry
-        c, b = cb[0], cb[1]
+        c, b, c_in = cb[0], cb[1], cb[2]
         yy = {n: y[n] + c * dt * k_prev[n] for n in _CONT}
-        u_h, e_dir, M_e = _muscle_inputs(params, inputs, t + c * dt)
+        u_h, e_dir, M_e = _muscle_inputs(params, inputs, t + c_in * dt)
         k, aux = state_rates(params, yy, u_h, e_dir + e_pulse, M_e, u_rf_del, variant)
         acc = {n: acc[n] + b * k[n] for n in _CONT}
         return (acc, k, e_acc + b * jnp.maximum(aux["eps_if"], 0.0)), None
 
     zero = {n: jnp.zeros_like(y[n]) for n in _CONT}
-    cb = jnp.stack([jnp.asarray(_RK4_A, y["theta"].dtype), jnp.asarray(_RK4_B, y["theta"].dtype)], 1)
+    cb = jnp.stack([jnp.asarray(v, y["theta"].dtype) for v in (_RK4_A, _RK4_B, _RK4_C_INPUT)], 1)
     (acc, _, e_avg), _ = lax.scan(stage, (zero, zero, jnp.zeros_like(y["a"])), cb)
     y_new = {n: y[n] + dt * acc[n] for n in _CONT}
     if variant != "full":
@@ -178,7 +141,7 @@ def _rk4_step(params, inputs, variant, y, t, dt, e_pulse, u_rf_del):
     return y_new, u_avg
 
 
-def _observe(params, inputs, variant, st: State, t, e_pulse, u_rf_del):
+def _observe(params, inputs, variant, st: State, t, e_pulse, u_rf_del, extent):
     y = {n: getattr(st, n) for n in _CONT}
     u_h, e_dir, M_e = _muscle_inputs(params, inputs, t)
     e_a = e_dir + e_pulse
@@ -188,7 +151,7 @@ def _observe(params, inputs, variant, st: State, t, e_pulse, u_rf_del):
     return Trajectory(t=t, theta=st.theta, omega=st.omega, e_n=st.e_n, e_at=st.e_at, e_a=e_a, e_m=aux["e_m"],
                       a=st.a, l_m=l_m, l_if=st.l_if, a_if=st.a_if, eps_t=aux["eps_t"], eps_if=aux["eps_if"],
                       u_rf=aux["u_rf"], F=aux["F"], moment=aux["moment"], M_muscle=aux["M_muscle"], M_mtf=M_mtf,
-                      M_mte=M_mte, M_p=aux["M_p"], M_g=aux["M_g"], M_e=M_e)
+                      M_mte=M_mte, M_p=aux["M_p"], M_g=aux["M_g"], M_e=M_e, theta_extent=extent)
 
 
 def _validate_call(params, inputs, duration, dt, variant, save_every, max_frequency):
@@ -238,9 +201,8 @@ def simulate(params: Params, inputs: Inputs, *, duration: float, dt: float = DEF
     Returns:
         :class:`Trajectory`.  Under ``jax.vmap`` over params and/or inputs, batched.
     """
+    check_variant(variant, SIMULATE_VARIANTS)
     if variant == "reduced":
-        from .reduced import simulate_reduced  # noqa: PLC0415
-
         return simulate_reduced(params, inputs, reduced_stiffness, duration=duration, dt=dt, theta0=theta0,
                                 save_every=save_every)
     _validate_call(params, inputs, duration, dt, variant, save_every, max_frequency)
@@ -271,7 +233,7 @@ def _simulate(params, inputs, theta0, n_save, save_every, dt, variant, n_buf, n_
     mp = params.muscles
 
     def one_step(carry, k):
-        st, buf, _ = carry
+        st, buf, _, ext = carry
         t = k * dt
         u_del = buf[jnp.mod(k - nd, n_buf), cols]
         if inputs.pulses is not None:
@@ -290,17 +252,19 @@ def _simulate(params, inputs, theta0, n_save, save_every, dt, variant, n_buf, n_
         y_new, u_avg = _rk4_step(params, inputs, variant, y, t, dt, e_pulse, u_del)
         buf = buf.at[jnp.mod(k, n_buf)].set(u_avg)
         st_new = State(**y_new, e_at=e_at_new, phase=phase_new)
-        return (st_new, buf, e_pulse), None
+        ext = jnp.stack([jnp.minimum(ext[0], st_new.theta), jnp.maximum(ext[1], st_new.theta)])
+        return (st_new, buf, e_pulse, ext), None
 
     def save_block(carry, i):
         k0 = i * save_every
         carry, _ = lax.scan(one_step, carry, k0 + jnp.arange(save_every))
-        st, buf, e_pulse = carry
+        st, buf, e_pulse, ext = carry
         k = k0 + save_every
         u_del = buf[jnp.mod(k - nd, n_buf), cols]
-        return carry, _observe(params, inputs, variant, st, k * dt, e_pulse, u_del)
+        return carry, _observe(params, inputs, variant, st, k * dt, e_pulse, u_del, ext)
 
     e0 = jnp.zeros((M,), dtype)
-    obs0 = _observe(params, inputs, variant, st0, jnp.zeros((), dtype), e0, u_rf0)
-    _, obs = lax.scan(save_block, (st0, buf0, e0), jnp.arange(n_save))
+    ext0 = jnp.stack([st0.theta, st0.theta])
+    obs0 = _observe(params, inputs, variant, st0, jnp.zeros((), dtype), e0, u_rf0, ext0)
+    _, obs = lax.scan(save_block, (st0, buf0, e0, ext0), jnp.arange(n_save))
     return jax.tree.map(lambda a, b: jnp.concatenate([a[None], b], 0), obs0, obs)

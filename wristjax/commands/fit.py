@@ -10,10 +10,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
-import time
 from pathlib import Path
 
+import jax
+import numpy as np
+
+import wristjax as wj
+
+from ..inference import fit, save_fit
+from ..io import save_figure
+from ..trajectory import DEFAULT_DT
 from ._common import add_params_options, load_params_from_args, progress
 
 
@@ -40,7 +46,7 @@ def register(sub) -> None:
     p.add_argument("--lr", type=float, default=0.02, help="Adam learning rate in log units (default: %(default)s)")
     p.add_argument("--restarts", type=int, default=1, help="random restarts, batched (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="seed of the restart perturbations (default: %(default)s)")
-    p.add_argument("--dt", type=float, default=2e-4, help="integration step [s] (default: %(default)s)")
+    p.add_argument("--dt", type=float, default=DEFAULT_DT, help="integration step [s] (default: %(default)s)")
     p.add_argument("--max-step", type=float, default=0.5,
                    help="lm: bound on one step's change of a log/logit coordinate or phase (default: %(default)s)")
     p.add_argument("--se-tol", type=float, default=0.01,
@@ -59,24 +65,12 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _bar(k: int, n: int, loss: float, t0: float) -> None:
-    w = 30
-    f = int(w * k / n)
-    sys.stdout.write(f"\r[wristjax fit] [{'#' * f}{'.' * (w - f)}] step {k}/{n}  best loss {loss:.6g}  "
-                     f"{time.time() - t0:.0f} s")
-    sys.stdout.flush()
-
-
 def run(args: argparse.Namespace) -> int:
     import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
-    import numpy as np  # noqa: PLC0415
 
-    import wristjax as wj  # noqa: PLC0415
-    from wristjax.fit import fit, save_fit  # noqa: PLC0415
-    from wristjax.io import save_figure  # noqa: PLC0415
 
     params = load_params_from_args(args)
     recs = [wj.load_recording(r) for r in args.recordings]
@@ -93,16 +87,13 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--truth {args.truth}: cannot read a JSON object: {e}") from None
         if not isinstance(truth, dict):
             raise ValueError(f"--truth {args.truth}: expected a JSON object name -> value")
-    import jax  # noqa: PLC0415
 
     progress(f"fitting {len(recs)} recording(s) ({', '.join(r.label for r in recs)}), free: {args.free}; "
              f"variant {args.variant}, method {args.method} (the first step compiles)")
-    t0 = time.time()
     res = fit(recs, params, free=args.free, drive0=drive0 or None, variant=args.variant, dt=args.dt,
               method=args.method, n_steps=args.n_steps, learning_rate=args.lr, n_restarts=args.restarts,
               key=jax.random.PRNGKey(args.seed), sigma_rate=args.sigma_rate, sigma_angle=args.sigma_angle,
-              max_step=args.max_step, se_tol=args.se_tol, progress=lambda k, n, loss: _bar(k, n, loss, t0))
-    print()
+              max_step=args.max_step, se_tol=args.se_tol, progress=progress)
     out = Path(args.out)
     paths = save_fit(res, out, truth=truth)
     # figures

@@ -1,4 +1,4 @@
-"""Prototype: variable-projection start for the sinusoidal tremor drive of :func:`wristjax.fit.fit`.
+"""Prototype: variable-projection start for the sinusoidal tremor drive of :func:`wristjax.inference.fit`.
 
 Issue 14 item 5.  In the sinusoid fit the drive M_e = A sin(2π f t + φ) enters with
 amplitude and phase that are *linear* once the frequency is fixed:
@@ -12,12 +12,12 @@ given f and the starting muscle/joint parameters,
    ω_rec - ω0 ≈ Δa s + Δb c + bias (+ drift t with ``fit_drift``); steps 1-2 are repeated ``n_iter`` times
    (a Gauss-Newton iteration on the linear parameters only);
 3. the frequency is the one, on a small grid around the refined spectral peak
-   (:func:`wristjax.recording.dominant_frequency`) ± one spectral resolution 1/T, whose
+   (:func:`wristjax.signal.dominant_frequency`) ± one spectral resolution 1/T, whose
    projected residual (after steps 1-2) is smallest, then refined ``n_refine`` times by
    the vertex of a parabola through (f - h, f, f + h) with h shrinking fourfold each
    time (a vertex is kept only when its residual is smaller).
 
-The result is a ``drive0`` dict for :func:`wristjax.fit.fit` (``tremor_amplitude``,
+The result is a ``drive0`` dict for :func:`wristjax.inference.fit` (``tremor_amplitude``,
 ``tremor_frequency``, ``tremor_phase``, ``bias``, ``drift``), one value per recording.
 A prototype: one recording at a time (a Python loop over recordings and grid
 frequencies, one compiled program reused), not yet wired into ``fit``; the convergence
@@ -34,10 +34,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-# Existing wristjax functionality used here (one place, for the package re-layout):
-from .inputs import Signal
-from .recording import Recording, dominant_frequency, recording_inputs
-from .simulate import simulate
+from ..data.protocols import recording_inputs
+from ..data.recordings import Recording
+from ..inputs import Signal
+from ..signal import dominant_frequency
+from ..simulate import simulate
 
 __all__ = ["linear_drive_start"]
 
@@ -95,7 +96,7 @@ def linear_drive_start(recordings, params0, *, variant: str = "full", dt: float 
     """Starting drive parameters for the sinusoid fit by variable projection (module docstring).
 
     Args:
-        recordings: a :class:`~wristjax.recording.Recording` or a list of them.
+        recordings: a :class:`~wristjax.data.Recording` or a list of them.
         params0: the fit's starting :class:`~wristjax.params.Params`.
         variant: model variant ("full" or "simplified").
         dt: integration step [s]; must divide each sampling interval.
@@ -126,7 +127,7 @@ def linear_drive_start(recordings, params0, *, variant: str = "full", dt: float 
     for rec in recs:
         fn, t = _rate_and_tangents(params0, rec, variant=variant, dt=dt)
         y = np.asarray(rec.angular_rate, float)
-        f_pk = dominant_frequency(y, rec.sampling_rate, f_min, f_max)
+        f_pk = float(dominant_frequency(y, sampling_rate=float(rec.sampling_rate), f_min=f_min, f_max=f_max, pad=8))
         half = (n_grid - 1) // 2
         grid = f_pk + np.arange(-half, half + 1) / max(rec.duration, 1e-9) / max(half, 1)
         sols = [_solve(fn, t, y, f, n_iter, fit_drift) for f in grid]

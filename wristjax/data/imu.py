@@ -11,7 +11,7 @@ flexion-extension axis, taken from
 * a given direction in the sensor frame (``axis=(0.2, 0.9, 0.1)``, normalised), or
 * the principal axis of the tremor band (``axis="pca"``, the default for 2-3 axes):
   the gyroscope is band-passed to ``tremor_band`` (3-8 Hz,
-  :func:`wristjax.recording.bandpass`) and the axis is the leading eigenvector of the
+  :func:`wristjax.signal.bandpass`) and the axis is the leading eigenvector of the
   3 x 3 covariance of the band-passed rates.
 
 Whatever the method, :attr:`AxisInfo.tremor_power_fraction` says how much of the
@@ -58,11 +58,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .fes_events import Events, _check_event_range, events_to_stim, load_events
-from .imu_table import _check_finite, _numeric, _read_table, _split_unit, _unit_factor
-
-# Existing wristjax functionality used here (one place, for the package re-layout):
-from .recording import FORMAT, Recording, _validate, bandpass
+from ..signal import bandpass
+from .events import Events, check_event_range, events_to_stim, load_events
+from .imu_table import check_finite, numeric_column, read_table, split_unit, unit_factor
+from .recordings import FORMAT, Recording
 
 __all__ = [
     "TREMOR_BAND",
@@ -74,12 +73,12 @@ __all__ = [
     "tremor_axis",
     "events_to_stim",
 ]
-# Events, load_events and events_to_stim live in wristjax.fes_events (re-exported here).
+# Events, load_events and events_to_stim live in wristjax.data.events (re-exported here).
 
-#: default tremor band [Hz] of the principal-axis estimate (and of :mod:`wristjax.episodes`)
+#: default tremor band [Hz] of the principal-axis estimate (and of :mod:`wristjax.data.episodes`)
 TREMOR_BAND = (3.0, 8.0)
 #: samples this close to either end [s] are left out of the band covariance: the FFT band-pass
-#: (:func:`wristjax.recording.bandpass`, 0.5 Hz ramps) smears the wrap-around step over ≈ 1/0.5 Hz
+#: (:func:`wristjax.signal.bandpass`, 0.5 Hz ramps) smears the wrap-around step over ≈ 1/0.5 Hz
 EDGE_S = 2.0
 
 _GYRO_PREFIX = ("gyroscope", "gyro", "gyr", "angular_rate", "omega")
@@ -160,23 +159,18 @@ class ImuRecording:
         return dataclasses.replace(self, rate=self.gyro @ info.direction, axis=info)
 
     def to_recording(self, *, subject: str = "", session: str = "") -> Recording:
-        """The :class:`~wristjax.recording.Recording` (rate, and stimulation from the events).
+        """The :class:`~wristjax.data.Recording` (rate, and stimulation from the events).
 
         Events become zero-order-hold stimulation columns (:func:`events_to_stim`).  The
         sign convention is the axis's (see :class:`AxisInfo`); no wrist angle.
         """
-        cols = {"time_s": self.t, "angular_rate": self.rate}
-        units = {"angular_rate": "rad/s"}
-        if self.events is not None:
-            for k, v in events_to_stim(self.events, self.t).items():
-                cols[k] = v
-                units[k] = {"excitation": "1", "amplitude": "A", "pulse_width": "s", "frequency": "Hz"}[
-                    k.rsplit("_", 1)[0]]
-        meta = {"format": FORMAT, "sampling_rate_hz": repr(float(self.fs)), "units": units,
-                "subject": subject or self.metadata.get("subject", ""), "session": session or "imu",
+        stim = events_to_stim(self.events, self.t) if self.events is not None else {}
+        meta = {"format": FORMAT, "subject": subject or self.metadata.get("subject", ""), "session": session or "imu",
                 "sensor_axis": "flexion", "imu_axis": self.axis.label,
                 "imu_tremor_power_fraction": f"{self.axis.tremor_power_fraction:.4f}"}
-        return _validate(self.source or "imu", cols, meta)
+        # the constructor validates the SI columns exactly as the recording loader does
+        return Recording(t=self.t, angular_rate=self.rate, stim=stim, sampling_rate=float(self.fs), metadata=meta,
+                         source=self.source)
 
 
 def _check_time(src, col, t, lines, sampling_rate, meta, tol):
@@ -224,7 +218,7 @@ def _role(base: str):
 
 
 def _pick_columns(src, header, time_column, gyro_columns, accel_columns):
-    parsed = {c: _split_unit(c) for c in header}
+    parsed = {c: split_unit(c) for c in header}
     roles = {c: _role(parsed[c][0]) for c in header}
     for name, cols in (("gyro_columns", gyro_columns), ("accel_columns", accel_columns),
                        ("time_column", None if time_column is None else [time_column])):
@@ -292,7 +286,7 @@ def load_imu(path, *, time_column: str | None = None, gyro_columns=None, accel_c
     src = str(p)
     if flexion_sign not in (1, -1, 1.0, -1.0):
         raise ValueError(f"flexion_sign must be +1 or -1, got {flexion_sign!r}")
-    meta, header, rows, lines = _read_table(p)
+    meta, header, rows, lines = read_table(p)
     parsed, roles, tcol, gcols, acols = _pick_columns(src, header, time_column, gyro_columns, accel_columns)
     units = dict(units or {})
     for c in units:
@@ -301,9 +295,9 @@ def load_imu(path, *, time_column: str | None = None, gyro_columns=None, accel_c
 
     def column(c, kind):
         u, raw = units.get(c, parsed[c][1]), None if c in units else parsed[c][2]
-        f, canon = _unit_factor(src, c, kind, u, raw)
-        a = _numeric(p, header, rows, lines, c)
-        _check_finite(src, c, a, lines)
+        f, canon = unit_factor(src, c, kind, u, raw)
+        a = numeric_column(p, header, rows, lines, c)
+        check_finite(src, c, a, lines)
         return a * f, canon
 
     t, tu = column(tcol, "time")
@@ -332,7 +326,7 @@ def load_imu(path, *, time_column: str | None = None, gyro_columns=None, accel_c
     if events is not None and not isinstance(events, Events):
         events = load_events(events, t_range=(float(t[0]), float(t[-1])))
     elif events is not None:
-        _check_event_range(events, (float(t[0]), float(t[-1])), events.source or "events", None)
+        check_event_range(events, (float(t[0]), float(t[-1])), events.source or "events", None)
     meta = dict(meta, units=read_units, gyro_columns=gcols, accel_columns=acols)
     return ImuRecording(t=t, rate=gyro @ info.direction, gyro=gyro, gyro_axes=g_axes, axis=info, fs=float(fs),
                         accel=accel, accel_axes=_axis_names(acols, parsed, roles), events=events, metadata=meta,
@@ -352,7 +346,7 @@ def tremor_axis(gyro, fs: float, axis="pca", *, axes=None, tremor_band=TREMOR_BA
         axis: an axis name in ``axes``, a direction (K,), or ``"pca"``.
         axes: names of the K axes (default x, y, z).
         tremor_band: (low, high) [Hz]; each axis is band-passed with
-            :func:`wristjax.recording.bandpass` before the covariance C (K, K), which
+            :func:`wristjax.signal.bandpass` before the covariance C (K, K), which
             leaves out the first and last :data:`EDGE_S` seconds (the filter's edge
             transient; 1/8 of the trace when shorter than 16 s).
         t: sample times [s], (N,), needed with ``spans``.

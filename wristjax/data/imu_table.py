@@ -1,6 +1,6 @@
 """CSV tables of raw sensor data: reading with line numbers, units from column names, checks.
 
-Shared by :mod:`wristjax.imu` (IMU traces) and :mod:`wristjax.fes_events` (FES event tables).
+Shared by :mod:`wristjax.data.imu` (IMU traces) and :mod:`wristjax.data.events` (FES event tables).
 Errors name the file and the line or column.
 """
 
@@ -13,8 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-# Existing wristjax functionality used here (one place, for the package re-layout):
-from .recording import _UNITS
+from .recordings import UNITS
+
+__all__ = ["G0", "read_table", "numeric_column", "split_unit", "unit_factor", "check_finite"]
 
 G0 = 9.80665  # standard gravity [m/s²]
 
@@ -22,12 +23,12 @@ G0 = 9.80665  # standard gravity [m/s²]
 # come from the recording format, acceleration is new here.
 _IMU_UNITS = {
     "time": {"s": 1.0, "ms": 1e-3},
-    "rate": dict(_UNITS["rate"]),
+    "rate": dict(UNITS["rate"]),
     "accel": {"m/s^2": 1.0, "g": G0},
-    "excitation": dict(_UNITS["excitation"]),
-    "amplitude": dict(_UNITS["amplitude"]),
-    "pulse_width": dict(_UNITS["pulse_width"]),
-    "frequency": dict(_UNITS["frequency"]),
+    "excitation": dict(UNITS["excitation"]),
+    "amplitude": dict(UNITS["amplitude"]),
+    "pulse_width": dict(UNITS["pulse_width"]),
+    "frequency": dict(UNITS["frequency"]),
 }
 # spellings of units in column names / arguments -> canonical unit
 _ALIASES = {
@@ -44,7 +45,7 @@ _SUFFIXES = ("deg_s", "rad_s", "dps", "rps", "m_s_2", "m_s2", "mps2", "ms", "s",
 # --------------------------------------------------------------------------------------
 # CSV reading
 # --------------------------------------------------------------------------------------
-def _read_table(p: Path):
+def read_table(p: Path):
     """Comment block (``key: value`` pairs), header and numeric rows, with file line numbers.
 
     Non-numeric cells raise naming the line and column, except in ``text_columns``
@@ -83,7 +84,7 @@ def _read_table(p: Path):
     return meta, header, rows, lines
 
 
-def _numeric(p, header, rows, lines, col):
+def numeric_column(p, header, rows, lines, col):
     j = header.index(col)
     out = np.empty(len(rows))
     for i, r in enumerate(rows):
@@ -98,7 +99,7 @@ def _numeric(p, header, rows, lines, col):
     return out
 
 
-def _split_unit(name: str):
+def split_unit(name: str):
     """Column name -> (base name, canonical unit or None, unit as written or None)."""
     m = re.match(r"^(.*?)\s*[\[(]\s*([^\])]+?)\s*[\])]$", name)
     if m:
@@ -111,7 +112,7 @@ def _split_unit(name: str):
     return low, None, None
 
 
-def _unit_factor(src, col, kind, unit, raw=None):
+def unit_factor(src, col, kind, unit, raw=None):
     allowed = ", ".join(_IMU_UNITS[kind])
     if unit is None:
         if raw is not None:
@@ -124,7 +125,7 @@ def _unit_factor(src, col, kind, unit, raw=None):
     return _IMU_UNITS[kind][canon], canon
 
 
-def _check_finite(src, col, a, lines):
+def check_finite(src, col, a, lines):
     bad = ~np.isfinite(a)
     if bad.any():
         i0 = int(np.argmax(bad))

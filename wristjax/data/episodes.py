@@ -22,20 +22,20 @@ consecutive tremor frames) are dropped.  The thresholds are stated choices, not 
 to any recording.
 
 Per episode (:class:`Episode`): the peak frequency (refined spectral peak of the
-episode's Welch spectrum, :func:`wristjax.recording.dominant_frequency` with
+episode's Welch spectrum, :func:`wristjax.signal.dominant_frequency` with
 ``segment=psd_segment``, searched in ``band``), the half-power band (f_lo, f_hi) and
 bandwidth f_hi - f_lo of the episode's Welch PSD
 (``psd_segment`` = 8 s Hann segments, 50 % overlap; the Hann kernel's own -3 dB width,
 1.44 / segment = 0.18 Hz, is reported as ``resolution_hz``: a bandwidth near it is
 resolution-limited), and the rms of the band-passed rate
-(:func:`wristjax.recording.bandpass` to ``band``) over the episode [rad/s].
+(:func:`wristjax.signal.bandpass` to ``band``) over the episode [rad/s].
 
 The patient's tremor-frequency distribution (:func:`frequency_distribution`) pools
 the refined peak frequency of every tremor frame inside an episode.
 
 Numerics here (:func:`frame_spectra`, :func:`welch_psd`) take NumPy or JAX arrays and
 return the same kind (jit-able with static window sizes); the episode bookkeeping is
-NumPy.  The figure lives in :mod:`wristjax.plotting_imu`.
+NumPy.  The figure lives in :mod:`wristjax.plotting`.
 """
 
 from __future__ import annotations
@@ -45,111 +45,18 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-# Existing wristjax functionality used here (one place, for the package re-layout):
-from .drive import TremorDrive, fit_resonator_psd
-from .recording import _xp, bandpass, dominant_frequency
+from ..signal import bandpass, dominant_frequency, frame_spectra, half_power_band, welch_psd
+from ..tremor.stochastic import TremorDrive, fit_resonator_psd
 
 __all__ = [
     "Episode",
     "TremorEpisodes",
-    "frame_spectra",
-    "welch_psd",
-    "half_power_band",
     "detect_episodes",
     "frequency_distribution",
 ]
 
 DEFAULTS = dict(window=2.0, hop=0.5, band=(3.0, 8.0), ref_band=(0.5, 20.0), ratio_threshold=0.5, min_rms=0.005,
                 merge_gap=1.0, min_duration=3.0, psd_segment=8.0)
-
-
-# --------------------------------------------------------------------------------------
-# spectra
-# --------------------------------------------------------------------------------------
-def frame_spectra(x, fs: float, window: float, hop: float):
-    """One-sided PSD of Hann-windowed frames (the periodograms of Welch's method).
-
-    Args:
-        x: samples (..., N) (NumPy or JAX array; unit U).
-        fs: sampling rate [Hz].
-        window: frame length [s] (static; rounded to whole samples W).
-        hop: frame step [s] (static; rounded to whole samples H).
-
-    Returns:
-        (t_frame, f, P): frame start offsets [s] (F,) from the first sample, bin
-        frequencies [Hz] (W//2 + 1,), PSD [U²/Hz] (..., F, W//2 + 1), mean removed per frame,
-        normalised so that Σ P df is the frame's (windowed) variance.
-    """
-    xp = _xp(x)
-    n = x.shape[-1]
-    W, H = int(round(window * fs)), int(round(hop * fs))
-    if W < 4 or H < 1 or W > n:
-        raise ValueError(f"window = {window} s and hop = {hop} s need 4 <= window*fs <= N = {n} samples and "
-                         f"hop*fs >= 1")
-    nf = 1 + (n - W) // H
-    idx = np.arange(nf)[:, None] * H + np.arange(W)[None, :]
-    fr = x[..., idx]
-    fr = fr - fr.mean(axis=-1, keepdims=True)
-    w = np.hanning(W + 2)[1:-1]  # strictly positive Hann
-    X = xp.fft.rfft(fr * xp.asarray(w), axis=-1)
-    scale = np.full(W // 2 + 1, 2.0 / (fs * np.sum(w**2)))
-    scale[0] /= 2
-    if W % 2 == 0:
-        scale[-1] /= 2
-    P = (X.real**2 + X.imag**2) * xp.asarray(scale)
-    return np.arange(nf) * H / fs, np.fft.rfftfreq(W, 1.0 / fs), P
-
-
-def welch_psd(x, fs: float, segment: float, overlap: float = 0.5):
-    """Welch PSD estimate: the mean of Hann-windowed periodograms (:func:`frame_spectra`).
-
-    Args:
-        x: samples (N,), or (B, N) to average over B realisations too (unit U).
-        fs: sampling rate [Hz].
-        segment: segment length [s] (shortened to the series when longer).
-        overlap: fraction of a segment shared by neighbours, in [0, 1).
-
-    Returns:
-        (f, psd): frequencies [Hz] and the one-sided PSD [U²/Hz], ∫ psd df ≈ variance.
-    """
-    if not (0.0 <= overlap < 1.0):
-        raise ValueError(f"overlap must lie in [0, 1), got {overlap!r}")
-    n = x.shape[-1]
-    seg = min(float(segment), n / fs)
-    hop = max(seg * (1.0 - overlap), 1.0 / fs)
-    _, f, P = frame_spectra(x, fs, seg, hop)
-    return f, P.reshape((-1, P.shape[-1])).mean(axis=0)
-
-
-def half_power_band(f, psd, f_min: float, f_max: float):
-    """Largest PSD peak in [f_min, f_max] and its half-power (-3 dB) crossings.
-
-    Args:
-        f: frequencies [Hz] (F,), increasing; psd: PSD values (F,).
-        f_min, f_max: search band for the peak [Hz].
-
-    Returns:
-        (f_max_bin, f_lo, f_hi) [Hz]: the peak bin and the crossings of half the peak
-        value on either side (linear interpolation); a crossing not reached inside the
-        whole spectrum is NaN.  Bandwidth = f_hi - f_lo (full width at half power).
-    """
-    f, psd = np.asarray(f, float), np.asarray(psd, float)
-    sel = np.where((f >= f_min) & (f <= f_max))[0]
-    if sel.size == 0:
-        raise ValueError(f"no frequency bins in [{f_min}, {f_max}] Hz")
-    k = int(sel[np.argmax(psd[sel])])
-    half = 0.5 * psd[k]
-
-    def cross(step):
-        j = k
-        while 0 <= j + step < f.size and psd[j + step] > half:
-            j += step
-        if not (0 <= j + step < f.size):
-            return float("nan")
-        a, b = psd[j], psd[j + step]
-        return float(f[j] + (f[j + step] - f[j]) * (a - half) / (a - b))
-
-    return float(f[k]), cross(-1), cross(+1)
 
 
 # --------------------------------------------------------------------------------------
@@ -164,16 +71,16 @@ class Episode:
         peak_frequency_hz: refined spectral peak in the tremor band [Hz].
         f_lo_hz, f_hi_hz: half-power crossings of the episode's Welch PSD [Hz].
         bandwidth_hz: f_hi - f_lo [Hz] (full width at half power; the drive's
-            ``half_width`` of :mod:`wristjax.drive` is half of it).
+            ``half_width`` of :mod:`wristjax.tremor.stochastic` is half of it).
         resolution_hz: -3 dB width of the Welch segment's Hann kernel [Hz].
         rms_rad_s: rms of the tremor-band-passed rate over the episode [rad/s].
         mean_ratio: mean band-power ratio of the episode's frames.
         median_frame_peak_hz: median of the episode's frame peaks [Hz] (each frame
             counts once; ``peak_frequency_hz`` weights frames by their power).
         fit_f0_hz, fit_half_width_hz: resonator-shape fit of the episode's Welch PSD
-            (:func:`wristjax.drive.fit_resonator_psd`) over [f_lo - bandwidth,
+            (:func:`wristjax.tremor.stochastic.fit_resonator_psd`) over [f_lo - bandwidth,
             f_hi + bandwidth]: the f0 and half-width of the narrow-band process of
-            :mod:`wristjax.drive` closest to the rate's spectral peak (NaN if the peak is
+            :mod:`wristjax.tremor.stochastic` closest to the rate's spectral peak (NaN if the peak is
             not resonance-shaped).  Of the *rate*: the drive moment's own spectrum
             differs by the wrist's frequency response.
     """
@@ -238,7 +145,7 @@ def detect_episodes(t, rate, **settings) -> TremorEpisodes:
 
     Args:
         t: sample times [s], (N,), uniform.
-        rate: angular rate [rad/s], (N,) (e.g. :attr:`wristjax.imu.ImuRecording.rate`).
+        rate: angular rate [rad/s], (N,) (e.g. :attr:`wristjax.data.imu.ImuRecording.rate`).
         **settings: any of ``window`` [s], ``hop`` [s], ``band`` (low, high) [Hz],
             ``ref_band`` (low, high) [Hz], ``ratio_threshold`` [1], ``min_rms`` [rad/s],
             ``merge_gap`` [s], ``min_duration`` [s], ``psd_segment`` [s] (defaults: ``DEFAULTS``).
@@ -293,10 +200,11 @@ def detect_episodes(t, rate, **settings) -> TremorEpisodes:
         inside = trem & (t_start >= a - 1e-9) & (t_end <= b + 1e-9)
         for i in np.where(inside)[0]:
             i0 = int(round(t_off[i] * fs))
-            peaks[i] = dominant_frequency(x[i0: i0 + W], fs, fmin=lo, fmax=hi)
+            peaks[i] = float(dominant_frequency(x[i0: i0 + W], sampling_rate=fs, f_min=lo, f_max=hi, pad=8))
         episodes.append(Episode(
             t_start_s=float(a), t_end_s=float(b),
-            peak_frequency_hz=dominant_frequency(xs, fs, fmin=lo, fmax=hi, segment=seg),
+            peak_frequency_hz=float(dominant_frequency(xs, sampling_rate=fs, f_min=lo, f_max=hi, pad=8,
+                                                         segment=seg)),
             f_lo_hz=f_lo, f_hi_hz=f_hi, bandwidth_hz=f_hi - f_lo, resolution_hz=1.44 / seg_e,
             rms_rad_s=float(np.sqrt(np.mean(xb[sel] ** 2))), mean_ratio=float(ratio[inside].mean()),
             median_frame_peak_hz=float(np.median(peaks[inside])),

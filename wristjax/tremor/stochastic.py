@@ -17,7 +17,7 @@ one-sided power spectral density (:func:`drive_psd`) is
 
 which has, exactly, its maximum at f0, half-power (-3 dB) points f± with
 f+ - f- = 2 w and f+ f- = f0² (so ``half_width`` w is half the full width at half
-power, the ``bandwidth_hz / 2`` of :mod:`wristjax.episodes`), and ∫ G df = rms².
+power, the ``bandwidth_hz / 2`` of :mod:`wristjax.data.episodes`), and ∫ G df = rms².
 Physical parameters (:class:`TremorDrive`): ``f0`` [Hz], ``half_width`` [Hz], ``rms`` [N·m].
 The correlation time of the amplitude and phase is 1/γ = 1/(2π w) (0.5 s for w = 0.3 Hz).
 
@@ -43,8 +43,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-# Existing wristjax functionality used here (one place, for the package re-layout):
-from .inputs import Signal
+from ..inputs import Signal
 
 __all__ = [
     "TremorDrive",
@@ -298,5 +297,5 @@ def drive_signal(key, drive: TremorDrive, *, duration: float, dt_s: float = 1e-3
 
 
 def drive_subkey(key):
-    """The key :func:`wristjax.recording.synthetic_recording` draws its drive with (its sensor noise keeps ``key``)."""
+    """The key :func:`wristjax.data.protocols.synthetic_recording` draws its drive with (its noise keeps ``key``)."""
     return jax.random.fold_in(key, 7919)

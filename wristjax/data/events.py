@@ -1,4 +1,4 @@
-"""FES event tables: stimulation changes logged beside a raw trace (see :mod:`wristjax.imu`).
+"""FES event tables: stimulation changes logged beside a raw trace (see :mod:`wristjax.data.imu`).
 
 ``time_s, channel, excitation`` (direct FES excitation in [0, 1]) or
 ``time_s, channel, amplitude_mA, pulse_width_us, frequency_hz`` (a pulse train; any unit
@@ -14,10 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .imu_table import _check_finite, _numeric, _read_table, _split_unit, _unit_factor
-
-# Existing wristjax functionality used here (one place, for the package re-layout):
-from .recording import CHANNELS
+from .imu_table import check_finite, numeric_column, read_table, split_unit, unit_factor
+from .recordings import CHANNELS
 
 __all__ = ["Events", "load_events", "events_to_stim"]
 
@@ -46,7 +44,7 @@ _EVENT_KIND = {"excitation": "excitation", "amplitude": "amplitude", "pulse_widt
                "frequency": "frequency"}
 
 
-def _check_event_range(ev: Events, t_range, src, lines):
+def check_event_range(ev: Events, t_range, src, lines):
     lo, hi = t_range
     bad = (ev.time < lo - 1e-9) | (ev.time > hi + 1e-9)
     if bad.any():
@@ -70,11 +68,11 @@ def load_events(path, *, t_range=None, units: dict | None = None) -> Events:
     """
     p = Path(path)
     src = str(p)
-    meta, header, rows, lines = _read_table(p)
+    meta, header, rows, lines = read_table(p)
     units = dict(units or {})
     cols = {}
     for c in header:
-        base, unit, raw = _split_unit(c)
+        base, unit, raw = split_unit(c)
         if c in units:
             unit, raw = units[c], None
         if base in ("time", "t"):
@@ -98,9 +96,9 @@ def load_events(path, *, t_range=None, units: dict | None = None) -> Events:
         raise ValueError(f"{src}: the event table needs 'excitation' or amplitude/pulse_width/frequency columns")
     kind = "pulses" if pulse else "excitation"
     c, u, raw = cols["time"]
-    f, _ = _unit_factor(src, c, "time", u, raw)
-    time = _numeric(p, header, rows, lines, c) * f
-    _check_finite(src, c, time, lines)
+    f, _ = unit_factor(src, c, "time", u, raw)
+    time = numeric_column(p, header, rows, lines, c) * f
+    check_finite(src, c, time, lines)
     jc = header.index(cols["channel"][0])
     ch = np.empty(len(rows), int)
     for i, r in enumerate(rows):
@@ -115,9 +113,9 @@ def load_events(path, *, t_range=None, units: dict | None = None) -> Events:
     values = {}
     for k in ("excitation",) if kind == "excitation" else ("amplitude", "pulse_width", "frequency"):
         c, u, raw = cols[k]
-        f, _ = _unit_factor(src, c, k, u, raw)
-        v = _numeric(p, header, rows, lines, c)
-        _check_finite(src, c, v, lines)
+        f, _ = unit_factor(src, c, k, u, raw)
+        v = numeric_column(p, header, rows, lines, c)
+        check_finite(src, c, v, lines)
         v = v * f
         bad = (v < 0) | ((v > 1) if k == "excitation" else False)
         if np.any(bad):
@@ -129,7 +127,7 @@ def load_events(path, *, t_range=None, units: dict | None = None) -> Events:
     ev = Events(time=time[order], channel=ch[order], kind=kind, values={k: v[order] for k, v in values.items()},
                 source=src)
     if t_range is not None:
-        _check_event_range(Events(time, ch, kind, values, src), t_range, src, lines)
+        check_event_range(Events(time, ch, kind, values, src), t_range, src, lines)
     return ev
 
 
