@@ -4,8 +4,7 @@ traces with FES event tables, and tremor episodes in a rate trace."""
 from .episodes import Episode, TremorEpisodes, detect_episodes, frequency_distribution
 from .events import Events, events_to_stim, load_events
 from .imu import TREMOR_BAND, AxisInfo, ImuRecording, load_imu, tremor_axis
-from .protocols import (Protocol, fig3_protocol, recording_inputs, sensor_noise, sinusoid_protocol,
-    synthetic_recording)
+from .protocols import Protocol, fig3_protocol, recording_inputs, sensor_noise, sinusoid_protocol, synthetic_recording
 from .recordings import CHANNELS, COLUMNS, FORMAT, STIM_COLUMNS, UNITS, Recording, load_recording, save_recording
 
 __all__ = ["Protocol", "fig3_protocol", "recording_inputs", "sensor_noise", "sinusoid_protocol",

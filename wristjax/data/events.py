@@ -14,8 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .imu_table import check_finite, numeric_column, read_table, split_unit, unit_factor
+from .imu_table import check_finite, split_unit, unit_factor
 from .recordings import CHANNELS
+from .table import numeric_column, read_table
 
 __all__ = ["Events", "load_events", "events_to_stim"]
 
@@ -68,7 +69,7 @@ def load_events(path, *, t_range=None, units: dict | None = None) -> Events:
     """
     p = Path(path)
     src = str(p)
-    meta, header, rows, lines = read_table(p)
+    meta, header, rows, lines = read_table(p, pair_separator=";")
     units = dict(units or {})
     cols = {}
     for c in header:

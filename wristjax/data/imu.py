@@ -60,8 +60,9 @@ import numpy as np
 
 from ..signal import bandpass
 from .events import Events, check_event_range, events_to_stim, load_events
-from .imu_table import check_finite, numeric_column, read_table, split_unit, unit_factor
+from .imu_table import check_finite, split_unit, unit_factor
 from .recordings import FORMAT, Recording
+from .table import numeric_column, read_table
 
 __all__ = [
     "TREMOR_BAND",
@@ -286,7 +287,7 @@ def load_imu(path, *, time_column: str | None = None, gyro_columns=None, accel_c
     src = str(p)
     if flexion_sign not in (1, -1, 1.0, -1.0):
         raise ValueError(f"flexion_sign must be +1 or -1, got {flexion_sign!r}")
-    meta, header, rows, lines = read_table(p)
+    meta, header, rows, lines = read_table(p, pair_separator=";")
     parsed, roles, tcol, gcols, acols = _pick_columns(src, header, time_column, gyro_columns, accel_columns)
     units = dict(units or {})
     for c in units:

@@ -1,4 +1,4 @@
-"""CSV tables of raw sensor data: reading with line numbers, units from column names, checks.
+"""Units of raw sensor tables: unit tables, units from column names, finite-value checks.
 
 Shared by :mod:`wristjax.data.imu` (IMU traces) and :mod:`wristjax.data.events` (FES event tables).
 Errors name the file and the line or column.
@@ -6,16 +6,13 @@ Errors name the file and the line or column.
 
 from __future__ import annotations
 
-import csv
-import io as _io
 import re
-from pathlib import Path
 
 import numpy as np
 
 from .recordings import UNITS
 
-__all__ = ["G0", "read_table", "numeric_column", "split_unit", "unit_factor", "check_finite"]
+__all__ = ["G0", "split_unit", "unit_factor", "check_finite"]
 
 G0 = 9.80665  # standard gravity [m/s²]
 
@@ -40,63 +37,6 @@ _ALIASES = {
     "1": "1", "-": "1", "a": "A", "ma": "mA", "us": "us", "µs": "us", "hz": "Hz",
 }
 _SUFFIXES = ("deg_s", "rad_s", "dps", "rps", "m_s_2", "m_s2", "mps2", "ms", "s", "g", "hz", "ma", "us", "a")
-
-
-# --------------------------------------------------------------------------------------
-# CSV reading
-# --------------------------------------------------------------------------------------
-def read_table(p: Path):
-    """Comment block (``key: value`` pairs), header and numeric rows, with file line numbers.
-
-    Non-numeric cells raise naming the line and column, except in ``text_columns``
-    (returned as strings).  Empty cells / nan / na become NaN.
-    """
-    if not p.exists():
-        raise ValueError(f"{p}: file not found")
-    meta, header, rows, lines = {}, None, [], []
-    with open(p, newline="") as fh:
-        for lineno, line in enumerate(fh, start=1):
-            s = line.strip()
-            if not s:
-                continue
-            if s.startswith("#"):
-                for part in s.lstrip("#").split(";"):
-                    if ":" in part and header is None:
-                        k, v = part.split(":", 1)
-                        meta[k.strip()] = v.strip()
-                continue
-            cells = [c.strip() for c in next(csv.reader(_io.StringIO(s)))]
-            if header is None:
-                if len(set(cells)) != len(cells):
-                    dup = sorted({c for c in cells if cells.count(c) > 1})
-                    raise ValueError(f"{p}: line {lineno}: repeated column name(s) {dup} in the header")
-                header = cells
-                continue
-            if len(cells) != len(header):
-                raise ValueError(f"{p}: line {lineno}: malformed row: {len(cells)} values but the header has "
-                                 f"{len(header)} columns")
-            rows.append(cells)
-            lines.append(lineno)
-    if header is None:
-        raise ValueError(f"{p}: no column header line (expected e.g. 'time_s,gyro_x_deg_s,...')")
-    if not rows:
-        raise ValueError(f"{p}: no data rows after the header")
-    return meta, header, rows, lines
-
-
-def numeric_column(p, header, rows, lines, col):
-    j = header.index(col)
-    out = np.empty(len(rows))
-    for i, r in enumerate(rows):
-        x = r[j]
-        if x == "" or x.lower() in ("nan", "na", "null"):
-            out[i] = np.nan
-            continue
-        try:
-            out[i] = float(x)
-        except ValueError:
-            raise ValueError(f"{p}: line {lines[i]}: column '{col}' holds {x!r}, not a number") from None
-    return out
 
 
 def split_unit(name: str):

@@ -53,16 +53,15 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import io as _io
 import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from ..io import atomic_path
+from .table import numeric_column, read_table
 
 __all__ = ["FORMAT", "CHANNELS", "UNITS", "COLUMNS", "STIM_COLUMNS", "Recording", "load_recording", "save_recording"]
 
@@ -324,45 +323,8 @@ def load_recording(path) -> Recording:
         return _load_npz(p)
     if p.suffix.lower() != ".csv":
         raise ValueError(f"{p}: unknown recording file type {p.suffix!r} (expected .csv or .npz)")
-    meta: dict[str, Any] = {}
-    header = None
-    rows, lines = [], []
-    with open(p, newline="") as fh:
-        for lineno, line in enumerate(fh, start=1):
-            s = line.strip()
-            if not s:
-                continue
-            if s.startswith("#"):
-                body = s.lstrip("#").strip()
-                if header is None and ":" in body:
-                    k, v = body.split(":", 1)
-                    meta[k.strip()] = v.strip()
-                continue
-            cells = next(csv.reader(_io.StringIO(s)))
-            cells = [c.strip() for c in cells]
-            if header is None:
-                header = cells
-                if len(set(header)) != len(header):
-                    dup = sorted({c for c in header if header.count(c) > 1})
-                    raise ValueError(f"{p}: line {lineno}: repeated column name(s) {dup} in the header")
-                continue
-            if len(cells) != len(header):
-                raise ValueError(f"{p}: line {lineno}: {len(cells)} values but the header has {len(header)} columns")
-            vals = []
-            for c, x in zip(header, cells, strict=True):
-                if x == "" or x.lower() in ("nan", "na", "null"):
-                    vals.append(np.nan)
-                    continue
-                try:
-                    vals.append(float(x))
-                except ValueError:
-                    raise ValueError(f"{p}: line {lineno}: column '{c}' holds {x!r}, not a number") from None
-            rows.append(vals)
-            lines.append(lineno)
-    if header is None:
-        raise ValueError(f"{p}: no column header line (expected e.g. 'time_s,angular_rate')")
-    arr = np.array(rows, dtype=float).reshape(len(rows), len(header))
-    columns = {c: arr[:, j] for j, c in enumerate(header)}
+    meta, header, rows, lines = read_table(p)
+    columns = {c: numeric_column(p, header, rows, lines, c) for c in header}
     return _validate(str(p), columns, meta, row_lines=lines)
 
 
