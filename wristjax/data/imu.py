@@ -304,20 +304,14 @@ def load_imu(path, *, time_column: str | None = None, gyro_columns=None, accel_c
     t, tu = column(tcol, "time")
     fs = _check_time(src, tcol, t, lines, sampling_rate, meta, time_tolerance)
     read_units = {tcol: tu}
-    gyro = []
-    for c in gcols:
-        a, u = column(c, "rate")
-        gyro.append(a)
-        read_units[c] = u
-    gyro = np.stack(gyro, 1)
-    accel = None
-    if acols:
-        acc = []
-        for c in acols:
-            a, u = column(c, "accel")
-            acc.append(a)
-            read_units[c] = u
-        accel = np.stack(acc, 1)
+
+    def stacked(cols, kind):
+        read = [column(c, kind) for c in cols]
+        read_units.update({c: u for c, (_, u) in zip(cols, read, strict=True)})
+        return np.stack([a for a, _ in read], 1) if cols else None
+
+    gyro = stacked(gcols, "rate")
+    accel = stacked(acols, "accel")
     g_axes = _axis_names(gcols, parsed, roles)
     if axis is None:
         axis = "pca" if len(gcols) > 1 else g_axes[0]
