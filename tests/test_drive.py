@@ -187,3 +187,23 @@ def test_welch_dominant_frequency_is_the_consistent_peak_estimate(realisations):
     # one segment = the plain estimate
     one = dominant_frequency(x[0], sampling_rate=1 / DT, f_min=3.0, f_max=8.0, pad=8, segment=60.0)
     assert float(one) == pytest.approx(plain[0], abs=1e-12)
+
+
+def test_welch_dominant_frequency_jit_t_start_and_errors():
+    """segment= under jit (static sampling rate) equals the eager value; segments before t_start are left out
+    (a 3 Hz tone before t_start does not move the 6 Hz peak after it); bad or traced segment lengths raise."""
+    fs = 100.0
+    t = np.arange(4000) / fs
+    x = np.where(t < 20.0, 3.0 * np.sin(2 * np.pi * 3.0 * t), np.sin(2 * np.pi * 6.0 * t))
+    kw = dict(sampling_rate=fs, f_min=2.0, f_max=8.0, pad=8, segment=4.0)
+    eager = float(dominant_frequency(x, **kw))
+    jitted = float(jax.jit(lambda v: dominant_frequency(v, **kw))(jnp.asarray(x)))
+    assert jitted == pytest.approx(eager, abs=1e-12)
+    assert eager == pytest.approx(3.0, abs=0.05)  # the louder tone wins over the whole series
+    late = float(dominant_frequency(x, t_start=20.0, **kw))
+    assert late == pytest.approx(6.0, abs=0.02)
+    assert np.isnan(float(dominant_frequency(x, t_start=37.0, **kw)))  # no whole segment after t_start
+    with pytest.raises(ValueError, match="segment"):
+        dominant_frequency(x, sampling_rate=fs, segment=-1.0)
+    with pytest.raises(ValueError, match="segment"):
+        jax.jit(lambda v, tt: dominant_frequency(v, tt, segment=4.0))(jnp.asarray(x), jnp.asarray(t))
