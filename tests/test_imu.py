@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wristjax.data import Recording
+from wristjax.data import Recording, load_recording, save_recording
 from wristjax.data.imu import Events, load_events, load_imu, tremor_axis
 
 REPO = Path(__file__).resolve().parents[1]
@@ -47,7 +47,7 @@ def shipped(tmp_path):
     return write_trace(tmp_path / "gyro.csv", t, g)
 
 
-def test_shipped_layout_loads_with_no_options(shipped):
+def test_shipped_layout_loads_with_no_options(shipped, tmp_path):
     r = load_imu(shipped)
     assert r.fs == pytest.approx(100.0) and r.gyro.shape == (r.n, 3) and r.gyro_axes == ("x", "y", "z")
     assert r.metadata["units"]["gyro_x_deg_s"] == "deg/s" and r.axis.method == "pca"
@@ -68,6 +68,10 @@ def test_shipped_layout_loads_with_no_options(shipped):
     rec = r.to_recording()
     assert isinstance(rec, Recording) and rec.sampling_rate == pytest.approx(100.0)
     np.testing.assert_allclose(rec.angular_rate, r.rate)
+    # the recording survives the recording file format (save, load), validated again on load
+    back = load_recording(save_recording(rec, tmp_path / "rec.npz"))  # NPZ: exact; CSV rounds to 1e-8
+    np.testing.assert_allclose(back.angular_rate, rec.angular_rate, rtol=1e-12, atol=1e-12)
+    assert back.metadata["imu_axis"] == rec.metadata["imu_axis"]
 
 
 def test_principal_axis_recovers_the_tremor_direction(tmp_path):
