@@ -55,7 +55,7 @@ def _batch_inputs(B, seed=0):
 def _make_fn(params, duration, variant="full"):
     import wristjax as wj
     from wristjax import tremor as T
-    from wristjax.simulate import delay_steps
+    from wristjax.dynamics import delay_steps
 
     nb = int(delay_steps(params, DT).max())
 

@@ -214,7 +214,7 @@ def run(quick: bool = True) -> dict:
     from wristjax.model import channel_to_muscles, net_moment_static
     from wristjax.statics import release_equilibrium
 
-    from wristjax.simulate import delay_steps
+    from wristjax.dynamics import delay_steps
 
     from wristjax.statics import equilibrium_map
 

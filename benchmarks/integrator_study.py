@@ -45,7 +45,7 @@ sys.path.insert(0, str(ROOT))
 
 import wristjax as wj  # noqa: E402
 from wristjax.model import channel_to_muscles, state_rates  # noqa: E402
-from wristjax.simulate import initial_state  # noqa: E402
+from wristjax.dynamics import initial_state  # noqa: E402
 
 CONT = ("theta", "omega", "e_n", "a", "l_m", "l_if", "a_if")
 GRID = 2e-3  # s, common comparison grid

@@ -21,7 +21,7 @@ import pytest
 
 import wristjax as wj
 from wristjax.model import channel_to_muscles, state_rates
-from wristjax.simulate import initial_state
+from wristjax.dynamics import initial_state
 
 CONT = ("theta", "omega", "e_n", "a", "l_m", "l_if", "a_if")
 TOL_THETA = 1e-7  # rad, RK4 at the default dt vs the adaptive reference

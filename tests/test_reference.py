@@ -168,7 +168,7 @@ def test_fig5_and_fig3_type_rates_match_the_reference_with_the_reflex_on():
     """The Fig. 5 point (full model, 0.2 N·m at 5 Hz on C0 at e_af = 0.2) and a Fig. 3-type recording
     (5 Hz extensor excitation bursts, co-contraction from 3 s, sampled at 100 Hz): θ amplitude and the
     angular rate agree with the independent delayed-reflex reference (which integrates with breaks at
-    the input switches: this is what caught the held-input error fixed in ``simulate._RK4_C_INPUT``)."""
+    the input switches: this is what caught the held-input error fixed in ``dynamics._RK4_C_INPUT``)."""
     p = wj.default_params()
     tr, y = _delayed_pair(p, 0.2, 0.1353, 0.2, 5.0, 2.5)
     t = np.asarray(tr.t)

@@ -10,7 +10,7 @@ from conftest import SIM, canonical_inputs
 import wristjax as wj
 from wristjax import muscle as Mu
 from wristjax.model import state_rates
-from wristjax.simulate import initial_state
+from wristjax.dynamics import initial_state
 
 rng = np.random.default_rng(11)
 _steady = jax.jit(jax.vmap(Mu.steady_state, in_axes=(0, 0, None, None, None)), static_argnums=4)

@@ -37,7 +37,7 @@ from .params import (
     validate_params,
 )
 from .trajectory import DEFAULT_DT, Trajectory
-from .simulate import simulate
+from .dynamics import simulate
 from . import statics  # noqa: F401
 from .statics import (  # equilibrium and stiffness maps, C0 (issue 3)
     STATUS_NAMES,

@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..inputs import Inputs, PulseTrain, Signal, constant
-from ..simulate import simulate
+from ..dynamics import simulate
 from ..trajectory import DEFAULT_DT
 from ..tremor.stochastic import drive_signal, drive_subkey
 from .recordings import CHANNELS, FORMAT, Recording, save_recording

@@ -23,7 +23,7 @@ from ..inputs import Inputs, Signal
 from ..model import VARIANTS, check_variant
 from ..params import JOINT_FIELDS, MAY_BE_NEGATIVE, MAY_BE_ZERO, MUSCLE_FIELDS, UNITS, Params
 from ..signal import dominant_frequency
-from ..simulate import delay_steps, simulate
+from ..dynamics import delay_steps, simulate
 from ..trajectory import DEFAULT_DT
 
 __all__ = ["DRIVE_FIELDS", "NOT_FITTABLE", "FreeParam", "natural", "parse_free", "apply_free", "FitProblem",

@@ -38,7 +38,7 @@ from ..data.protocols import recording_inputs
 from ..data.recordings import Recording
 from ..inputs import Signal
 from ..signal import dominant_frequency
-from ..simulate import simulate
+from ..dynamics import simulate
 
 __all__ = ["linear_drive_start"]
 

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..handles import EXCLUDED_FIELDS, ParamSpec, nominal_values, parameter_spec, scale_params
 from ..params import JOINT_FIELDS, MUSCLE_FIELDS, Params
-from ..simulate import delay_steps
+from ..dynamics import delay_steps
 from ..trajectory import DEFAULT_DT
 from ..tremor.points import tremor_point
 from .static import LocalSensitivity, normalise, zero_torque_points

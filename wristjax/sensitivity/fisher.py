@@ -20,7 +20,7 @@ from ..handles import parameter_spec, scale_params
 from ..inputs import Signal, make_inputs, sinusoid
 from ..model import MUSCLE_VARIANTS, check_variant
 from ..params import Params
-from ..simulate import delay_steps, simulate
+from ..dynamics import delay_steps, simulate
 from ..trajectory import DEFAULT_DT
 from .static import zero_torque_points
 

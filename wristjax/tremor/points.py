@@ -17,7 +17,7 @@ import numpy as np
 from ..inputs import constant, make_inputs, sinusoid
 from ..model import channel_to_muscles
 from ..params import Params
-from ..simulate import delay_steps, simulate
+from ..dynamics import delay_steps, simulate
 from ..statics.release import release_equilibrium
 from ..statics.zero_torque import zero_torque_curve
 from ..trajectory import DEFAULT_DT

@@ -21,7 +21,7 @@ import numpy as np
 from ..inputs import Signal, make_inputs
 from ..model import MUSCLE_VARIANTS, SIMULATE_VARIANTS, channel_to_muscles
 from ..params import Params, validate_params
-from ..simulate import simulate
+from ..dynamics import simulate
 from ..statics.release import release_equilibrium
 from ..statics.stiffness import point_stiffness
 from ..statics.zero_torque import ZeroTorqueCurve, f0, k_c_at, zero_torque_point
