@@ -28,7 +28,7 @@ def register(sub) -> None:
         "fit",
         help="fit free model/drive parameters to gyroscope recordings (estimates ± s.e., figures)",
         description="Fit the wrist model to one or several recordings (CSV/NPZ in the wristjax-recording-1 "
-        "format; see wristjax.recording).  Free parameters by name: a per-muscle field alone is a scale "
+        "format; see wristjax.data).  Free parameters by name: a per-muscle field alone is a scale "
         "factor for all muscles (e.g. F0), F0[FCR] one muscle's value, joint fields (J, k_p, b_p) their "
         "value, drive parameters tremor_amplitude [N m], tremor_frequency [Hz], tremor_phase [rad], "
         "bias [rad/s], drift [rad/s^2] (NAME@k for recording k only, NAME@* one per recording).",

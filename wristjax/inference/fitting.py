@@ -32,14 +32,14 @@ def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds
     """Fit free model and drive parameters to one or several recordings.
 
     Args:
-        recordings: a :class:`~wristjax.recording.Recording`, a file path, or a list of them.
+        recordings: a :class:`~wristjax.data.Recording`, a file path, or a list of them.
         params0: starting :class:`~wristjax.params.Params` (the fixed parameters stay at their values).
         free: free parameter names (module docstring), list or comma-separated string.
         drive0: starting drive values (``tremor_amplitude`` [N·m], ``tremor_frequency``
             [Hz], ``tremor_phase`` [rad], ``bias`` [rad/s], ``drift`` [rad/s²]), scalars
             or one per recording.  Defaults: no tremor moment (amplitude 0; 0.05 N·m
             as start when free), frequency = the recording's spectral peak
-            (:func:`~wristjax.recording.dominant_frequency`), phase, bias, drift 0.
+            (:func:`~wristjax.signal.dominant_frequency`), phase, bias, drift 0.
         bounds: ``name -> (lo, hi)`` natural bounds (logit reparameterisation).
         start: ``name -> value`` starting values (override params0 / drive0).
         variant: model variant, "full" (default) or "simplified".
