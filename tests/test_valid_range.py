@@ -54,3 +54,24 @@ def test_random_parameter_random_coactivation_stress_stays_physical():
     ext = r["extent"]
     np.testing.assert_array_equal(r["flags"], (ext[:, 0] < -1.22) | (ext[:, 1] > 1.22))
     assert r["left_range"] > 0  # the stress does reach beyond the range, so the flags are exercised
+
+
+def test_simulate_cli_rejects_a_start_outside_the_range_and_flags_a_run_that_leaves_it(tmp_path, capsys):
+    """`wristjax simulate --theta0 3` wrote an all-NaN trajectory with exit 0; a strong FES run left the
+    range silently.  Now: exit 2 naming --theta0 before any work; a warning and flags.json otherwise."""
+    import json  # noqa: PLC0415
+
+    from wristjax.cli import main  # noqa: PLC0415
+
+    assert main(["simulate", "--theta0", "3", "--out", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err
+    assert "--theta0" in err and "valid range" in err and err.count("\n") == 1
+    assert not (tmp_path / "a").exists()
+    rc = main(["simulate", "--variant", "full", "--e-af", "0", "--e-ae", "1", "--duration", "0.3",
+               "--tremor-amplitude", "0", "--out", str(tmp_path / "b")])
+    assert rc == 0
+    err = capsys.readouterr().err
+    assert "warning: variant full left the valid range" in err
+    flags = json.loads((tmp_path / "b" / "flags.json").read_text())
+    assert flags["full"]["finite"] and flags["full"]["left_valid_range"]
+    assert -2.0 < flags["full"]["theta_min_reached_rad"] < -1.22

@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import math
+import sys
 from pathlib import Path
+
+import numpy as np
 
 import wristjax as wj
 
-from ..io import save_figure, trajectory_arrays, write_csv, write_npz
+from ..io import save_figure, trajectory_arrays, write_csv, write_json, write_npz
 from ..trajectory import DEFAULT_DT
 from ._common import add_params_options, load_params_from_args, progress
 
@@ -52,6 +56,10 @@ def run(args: argparse.Namespace) -> int:
 
 
     params = load_params_from_args(args)
+    lo, hi = float(params.joint.theta_min), float(params.joint.theta_max)
+    if args.theta0 is not None and not (math.isfinite(args.theta0) and lo <= args.theta0 <= hi):
+        raise ValueError(f"--theta0 = {args.theta0} rad is outside the model's valid range [{lo}, {hi}] rad "
+                         "(MODEL.md §5); start inside it (the default is the equilibrium of the initial inputs)")
     M = params.n_muscles
     kw = dict(u_h=args.u_h, M_e=wj.sinusoid(args.tremor_amplitude, args.tremor_frequency))
     if args.fes_amplitude is not None:
@@ -65,10 +73,12 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     colors = {"no_muscle": "k", "full": "r", "simplified": "g"}
     fig, ax = plt.subplots(figsize=(8, 3.5))
+    flags = {}
     for v in variants:
         progress(f"simulating variant '{v}' for {args.duration} s (dt = {args.dt} s; first call compiles)")
         tr = wj.simulate(params, inputs, duration=args.duration, dt=args.dt, variant=v,
                          theta0=args.theta0, save_every=args.save_every)
+        flags[v] = _check_trajectory(tr, params, v)
         arr = trajectory_arrays(tr, params.names)
         write_npz(out / f"trajectory_{v}.npz", muscles=list(params.names), **arr)
         write_csv(out / f"trajectory_{v}.csv", {k: arr[k] for k in arr},
@@ -79,5 +89,24 @@ def run(args: argparse.Namespace) -> int:
     ax.set_title(f"tremor {args.tremor_amplitude} N·m at {args.tremor_frequency} Hz")
     ax.legend()
     save_figure(fig, out / "theta.png")
+    write_json(out / "flags.json", flags)
     progress(f"wrote {', '.join(sorted(p.name for p in out.iterdir()))} to {out}/")
     return 0
+
+
+def _check_trajectory(tr, params, variant: str) -> dict:
+    """Flags of one trajectory; ValueError (exit 2, nothing written for it) when it is not finite,
+    a warning on stderr when it left the valid range (usable: beyond it the geometry is a linear
+    continuation, MODEL.md §5)."""
+    ext = [float(x) for x in tr.theta_extent[-1]]
+    if not bool(tr.finite):
+        bad = int(np.argmax(~np.isfinite(np.asarray(tr.theta))))
+        raise ValueError(f"variant {variant}: the trajectory is not finite (θ is NaN/inf from t = "
+                         f"{float(tr.t[bad]):.4g} s); nothing was written for it.  Check --theta0, --dt and the inputs")
+    left = bool(tr.left_range(params))
+    if left:
+        print(f"wristjax simulate: warning: variant {variant} left the valid range "
+              f"[{float(params.joint.theta_min)}, {float(params.joint.theta_max)}] rad (θ reached "
+              f"[{ext[0]:.3f}, {ext[1]:.3f}] rad); beyond it the geometry is a linear continuation (MODEL.md §5). "
+              "Flagged in flags.json", file=sys.stderr)
+    return {"finite": True, "left_valid_range": left, "theta_min_reached_rad": ext[0], "theta_max_reached_rad": ext[1]}
