@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.metadata
 import os
 import sys
 from pathlib import Path
@@ -23,6 +24,13 @@ from .progress import enable_console
 COMMANDS = ("run", "simulate", "sweep", "tremor", "fit")
 
 
+def _version() -> str:
+    try:
+        return importlib.metadata.version("wristjax")
+    except importlib.metadata.PackageNotFoundError:  # running from a source tree that is not installed
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="wristjax",
@@ -31,6 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--float32", action="store_true",
                         help="compute in float32 instead of the default float64 (faster, less accurate)")
+    parser.add_argument("--version", action="version", version=f"wristjax {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMANDS:
         try:
@@ -60,6 +69,13 @@ def main(argv=None) -> int:
     except ValueError as e:
         print(f"wristjax {args.command}: error: {e}", file=sys.stderr)
         return 2
+    except OSError as e:  # a missing file, a folder that cannot be written: one line, no traceback
+        print(f"wristjax {args.command}: error: {e.strerror or e}: {e.filename or ''}".rstrip(": "), file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"wristjax {args.command}: interrupted; files already written are complete (they are written "
+              "atomically), a sweep resumes from its last finished chunk", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

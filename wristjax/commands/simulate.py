@@ -31,10 +31,10 @@ def register(sub) -> None:
                    help="integration step [s]; must divide the reflex delays (default: %(default)s)")
     p.add_argument("--save-every", type=int, default=5, help="keep every n-th step (default: %(default)s)")
     p.add_argument("--u-h", type=float, default=0.0, help="descending drive u_h for every muscle, in [0, 1]")
-    p.add_argument("--e-af", type=float, default=0.2,
-                   help="FES excitation of the flexor channel, in [0, 1] (default: %(default)s)")
-    p.add_argument("--e-ae", type=float, default=0.2,
-                   help="FES excitation of the extensor channel, in [0, 1] (default: %(default)s)")
+    p.add_argument("--e-af", type=float, default=None,
+                   help="FES excitation of the flexor channel, in [0, 1] (default: 0.2)")
+    p.add_argument("--e-ae", type=float, default=None,
+                   help="FES excitation of the extensor channel, in [0, 1] (default: 0.2)")
     p.add_argument("--fes-amplitude", type=float, nargs=2, default=None, metavar=("I_F", "I_E"),
                    help="instead of --e-af/--e-ae: pulse amplitudes [A] of the flexor and extensor channel")
     p.add_argument("--fes-width", type=float, default=250e-6, help="pulse width [s] (default: %(default)s)")
@@ -60,13 +60,14 @@ def run(args: argparse.Namespace) -> int:
     if args.theta0 is not None and not (math.isfinite(args.theta0) and lo <= args.theta0 <= hi):
         raise ValueError(f"--theta0 = {args.theta0} rad is outside the model's valid range [{lo}, {hi}] rad "
                          "(MODEL.md §5); start inside it (the default is the equilibrium of the initial inputs)")
+    _check_args(args)
     M = params.n_muscles
     kw = dict(u_h=args.u_h, M_e=wj.sinusoid(args.tremor_amplitude, args.tremor_frequency))
     if args.fes_amplitude is not None:
         kw["pulses"] = dict(amplitude=list(args.fes_amplitude), pulse_width=args.fes_width,
                             frequency=args.fes_frequency)
     else:
-        kw.update(e_af=args.e_af, e_ae=args.e_ae)
+        kw.update(e_af=0.2 if args.e_af is None else args.e_af, e_ae=0.2 if args.e_ae is None else args.e_ae)
     inputs = wj.make_inputs(M, **kw)
     variants = ["no_muscle", "full", "simplified"] if args.variant == "all" else [args.variant]
     out = Path(args.out)
@@ -92,6 +93,34 @@ def run(args: argparse.Namespace) -> int:
     write_json(out / "flags.json", flags)
     progress(f"wrote {', '.join(sorted(p.name for p in out.iterdir()))} to {out}/")
     return 0
+
+
+def _check_args(args) -> None:
+    """Reject nonsense before any work, naming the flag and its unit."""
+    if args.fes_amplitude is not None and (args.e_af is not None or args.e_ae is not None):
+        raise ValueError("--fes-amplitude (pulse trains) and --e-af/--e-ae (direct excitation) are two ways to "
+                         "give the FES: use one")
+    for flag, v in (("--e-af", args.e_af), ("--e-ae", args.e_ae), ("--u-h", args.u_h)):
+        if v is not None and not (math.isfinite(v) and 0.0 <= v <= 1.0):
+            raise ValueError(f"{flag} = {v} must lie in [0, 1]")
+    if not (math.isfinite(args.tremor_frequency) and args.tremor_frequency >= 0.0):
+        raise ValueError(f"--tremor-frequency = {args.tremor_frequency} Hz must be >= 0")
+    if not math.isfinite(args.tremor_amplitude):
+        raise ValueError(f"--tremor-amplitude = {args.tremor_amplitude} N·m must be finite")
+    if args.fes_amplitude is not None:
+        if not all(math.isfinite(a) and a >= 0.0 for a in args.fes_amplitude):
+            raise ValueError(f"--fes-amplitude = {list(args.fes_amplitude)} A must be >= 0 on both channels")
+        if not (math.isfinite(args.fes_frequency) and args.fes_frequency > 0.0):
+            raise ValueError(f"--fes-frequency = {args.fes_frequency} Hz must be > 0")
+        if not (math.isfinite(args.fes_width) and 0.0 < args.fes_width < 1.0 / args.fes_frequency):
+            raise ValueError(f"--fes-width = {args.fes_width} s must be > 0 and shorter than the pulse period "
+                             f"1/--fes-frequency = {1.0 / args.fes_frequency:g} s")
+    if not (math.isfinite(args.duration) and args.duration > 0.0):
+        raise ValueError(f"--duration = {args.duration} s must be > 0")
+    if not (math.isfinite(args.dt) and args.dt > 0.0):
+        raise ValueError(f"--dt = {args.dt} s must be > 0")
+    if args.save_every < 1:
+        raise ValueError(f"--save-every = {args.save_every} must be >= 1")
 
 
 def _check_trajectory(tr, params, variant: str) -> dict:
