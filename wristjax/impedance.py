@@ -34,8 +34,9 @@ from .equilibrium import f0, k_c_at, zero_torque_curve
 from .joint import gravity_moment, passive_moment
 from .linear import characteristic_roots, joint_impedance, linearise
 from .params import Params
+from .tremor import simulate_point
 
-__all__ = ["ImpedanceMap", "impedance_at", "impedance_map", "damping_along_c0", "stability_map",
+__all__ = ["ImpedanceMap", "impedance_at", "compare_with_simulation", "impedance_map", "damping_along_c0", "stability_map",
            "claim_search", "TREMOR_BAND", "CLAIM_RANGES"]
 
 #: tremor band [Hz] over which the damping and attenuation summaries are averaged
@@ -300,3 +301,58 @@ def claim_search(params: Params, *, axes=("eps0_se", "u_gamma"), n: int = 9, u_c
 def _claim_batch(params, *args):
     *pts, f = args
     return jax.vmap(partial(_claim_point, params), in_axes=(0,) * 7 + (None,))(*pts, f)
+
+
+# ---------------------------------------------------------------------------------------
+# verification against simulation (the existing tremor point simulation and metrics)
+# ---------------------------------------------------------------------------------------
+def compare_with_simulation(params: Params, u_c0, frequencies, *, amplitude: float = 0.01,
+                            variants=("full", "simplified"), duration: float = 3.0, t_transient: float = 1.5,
+                            dt: float = 2e-4, save_every: int = 5, curve=None) -> dict:
+    """Small-signal attenuation and phase vs simulated steady-state harmonics at (u_c0, f) points.
+
+    Each point is simulated with :func:`wristjax.tremor.simulate_point` (constant co-activation
+    f0(u_c0), M_e = A sin(2πft), metrics from :func:`wristjax.tremor.tremor_metrics`, i.e. the
+    harmonic fit at f after ``t_transient``), as is the no-muscle reference at the same f; all
+    points of a variant are one vmapped call.
+
+    Args:
+        params: :class:`~wristjax.params.Params`; u_c0, frequencies: (P,) paired points
+            ([0, 1], [Hz]); amplitude: A [N·m]; variants; duration, t_transient, dt [s]; save_every.
+
+    Returns:
+        dict: ``u_c0``, ``frequency`` (P,) and per variant ``<v>_att_sim``, ``<v>_att_lin``,
+        ``<v>_phase_sim``, ``<v>_phase_lin`` [rad], ``<v>_att_err`` (relative), ``<v>_phase_err``
+        [deg] (linear minus simulated, wrapped), ``<v>_ok`` (both sides ok) (P,) numpy arrays.
+    """
+    u = np.asarray(u_c0, float).ravel()
+    fr = _check_freq(frequencies)
+    if u.shape != fr.shape:
+        raise ValueError(f"u_c0 and frequencies must pair up, got shapes {u.shape} and {fr.shape}")
+    curve = zero_torque_curve(params) if curve is None else curve
+    ef, ee = (np.asarray(x) for x in f0(curve, jnp.asarray(u)))
+    kc = np.asarray(k_c_at(curve, jnp.asarray(u)))
+    kw = dict(amplitude=amplitude, duration=duration, t_transient=t_transient, dt=dt, save_every=save_every)
+    dtp = _dtype(params)
+
+    def sim(variant, a, b, f, k):
+        run = jax.jit(jax.vmap(lambda a, b, f, k: simulate_point(params, e_af=a, e_ae=b, frequency=f, k_c=k,
+                                                                  variant=variant, **kw)))
+        m, ok, st = run(*(jnp.asarray(x, dtp) for x in (a, b, f, k)))
+        return np.asarray(m.theta_amplitude), np.asarray(m.theta_phase), np.asarray(ok) & (np.asarray(st) == 0)
+
+    z = np.zeros_like(u)
+    ref_amp, _, ref_ok = sim("no_muscle", z, z, fr, z)
+    out = dict(u_c0=u, frequency=fr, amplitude=float(amplitude))
+    idx = np.arange(len(u))
+    for v in variants:
+        amp, ph, ok = sim(v, ef, ee, fr, kc)
+        d = impedance_at(params, ef, ee, fr, variant=v, k_c=kc if v == "reduced" else None)
+        att_lin, ph_lin = d["attenuation"][idx, idx], d["phase"][idx, idx]
+        att_sim = amp / ref_amp
+        out[f"{v}_att_sim"], out[f"{v}_att_lin"] = att_sim, att_lin
+        out[f"{v}_phase_sim"], out[f"{v}_phase_lin"] = ph, ph_lin
+        out[f"{v}_att_err"] = att_lin / att_sim - 1.0
+        out[f"{v}_phase_err"] = np.degrees(np.angle(np.exp(1j * (ph_lin - ph))))
+        out[f"{v}_ok"] = ok & ref_ok & d["ok"]
+    return out

@@ -195,6 +195,16 @@ def _joint_slope(params, theta):
     return jax.grad(lambda th: passive_moment(th, 0.0, jp) - gravity_moment(th, jp))(theta)
 
 
+def _rest_state(params, theta, e_a, u_h, core):
+    """(base state dict, packed x*, static reflex u_rf*) of the variant ``core`` at angle θ."""
+    dt = _dtype(params)
+    ss = muscle_steady_states(params, theta, e_a, u_h, core)
+    base = dict(theta=theta, omega=jnp.zeros((), dt), e_n=ss["e_n"], a=ss["a"], l_m=ss["l_m"],
+                l_if=ss["l_if"], a_if=ss["a_if"])
+    u_del = ss["u_rf"] if core == "full" else jnp.zeros((params.n_muscles,), dt)
+    return base, _pack(base, core), u_del
+
+
 def _linearise_one(params, e_af, e_ae, u_h, k_c, variant, eq_opts):
     dt = _dtype(params)
     M = params.n_muscles
@@ -202,7 +212,6 @@ def _linearise_one(params, e_af, e_ae, u_h, k_c, variant, eq_opts):
     tau = jnp.asarray(params.muscles.tau_d, dt)
     if variant == "reduced":
         theta = jnp.zeros((), dt)
-        ss = muscle_steady_states(params, theta, e_a, u_h, "no_muscle")
         k_c_static = jnp.asarray(k_c, dt)
         k_static = k_c_static + _joint_slope(params, theta)
         status = jnp.zeros((), jnp.int32)
@@ -210,12 +219,8 @@ def _linearise_one(params, e_af, e_ae, u_h, k_c, variant, eq_opts):
     else:
         eq = solve_equilibrium(params, e_af, e_ae, u_h=u_h, variant=variant, **eq_opts)
         theta, status, k_static, k_c_static = eq.theta, eq.status, eq.k_total, eq.k_c
-        ss = muscle_steady_states(params, theta, e_a, u_h, variant)
         core = variant
-    base = dict(theta=theta, omega=jnp.zeros((), dt), e_n=ss["e_n"], a=ss["a"], l_m=ss["l_m"],
-                l_if=ss["l_if"], a_if=ss["a_if"])
-    x = _pack(base, core)
-    u_del = ss["u_rf"] if core == "full" else jnp.zeros((M,), dt)
+    base, x, u_del = _rest_state(params, theta, e_a, u_h, core)
     A0, A_pos, A_neg, Bd, G, b, res = _jacobians(params, x, base, u_del, u_h, e_a, core)
     if variant == "reduced":
         kJ = k_c_static / params.joint.J
@@ -443,3 +448,111 @@ def _roots_flat(flat, n_roots, n_cheb, n_newton):
         return s[order], res[order]
 
     return jax.vmap(one)(flat)
+
+
+# ---------------------------------------------------------------------------------------
+# the small-signal limit at the kinks: harmonic balance of the piecewise-linear model
+# ---------------------------------------------------------------------------------------
+HB_STEP = 1e-6  # h: the model is evaluated at x* + h δx (δx for a 1 N·m drive)
+
+
+def _hb_one(params, lin, e_a, u_h, f, core, n_harm, n_iter):
+    """Fundamental of the periodic small-signal response at one frequency (see describing_response)."""
+    n = lin.A0.shape[-1]
+    M = params.n_muscles
+    base, x0, u0 = _rest_state(params, lin.theta, e_a, u_h, core)
+    K, Nt = n_harm, 4 * n_harm
+    w = 2 * jnp.pi * f
+    k = jnp.arange(K + 1)
+    s = 1j * w * k
+    Hk = jax.vmap(lambda z: jnp.linalg.inv(characteristic_matrix(lin, z)))(s[1:])  # (K, n, n)
+    # k = 0: neutral modes (e.g. a slack passive spindle's intrafusal length) leave the mean of an
+    # unobservable state undetermined; the minimum-norm mean is taken
+    H0 = jnp.linalg.pinv(characteristic_matrix(lin, s[0]), rtol=1e-9)
+    Hk = jnp.concatenate([H0[None], Hk], axis=0)
+    Ek = jnp.exp(-s[:, None] * lin.tau[None, :])  # (K+1, M)
+    U = jnp.zeros((K + 1,), Hk.dtype).at[1].set(-1j)  # sin(wt) = Re(-j e^{jwt})
+    me0 = jnp.zeros((), x0.dtype)
+
+    def rhs(xx):
+        y = _unpack(xx, base, core, M)
+        dy, aux = state_rates(params, y, u_h, e_a, me0, u0, core)
+        return _pack(dy, core), aux["u_rf"]
+
+    f0_, g0 = rhs(x0)
+
+    def to_time(X):
+        c = jnp.concatenate([X[:1] * Nt, X[1:] * (Nt / 2)], axis=0)
+        return jnp.fft.irfft(c, n=Nt, axis=0)  # (Nt, n)
+
+    def to_freq(xt):
+        C = jnp.fft.rfft(xt, axis=0)[:K + 1] / Nt
+        return jnp.concatenate([C[:1], 2 * C[1:]], axis=0)
+
+    def remainder(X):
+        xt = to_time(X)
+        ft, gt = jax.vmap(rhs)(x0[None, :] + HB_STEP * xt)
+        Nx = (ft - f0_[None, :]) / HB_STEP - xt @ lin.A0.T
+        Nu = (gt - g0[None, :]) / HB_STEP - xt @ lin.G.T
+        return to_freq(Nx), to_freq(Nu)
+
+    def solve(Nx, Nu):
+        rhs_k = lin.b[None, :] * U[:, None] + Nx + (Ek * Nu) @ lin.B_d.T
+        return jnp.einsum("kij,kj->ki", Hk, rhs_k)
+
+    X = solve(jnp.zeros((K + 1, n), Hk.dtype), jnp.zeros((K + 1, M), Hk.dtype))
+
+    def step(X, _):
+        Xn = solve(*remainder(X))
+        return Xn, jnp.max(jnp.abs(Xn - X)) / jnp.max(jnp.abs(Xn))
+
+    X, change = jax.lax.scan(step, X, None, length=n_iter)
+    return 1j * X[1, 0], 1j * X[1, 1], change[-1]
+
+
+def describing_response(params: Params, lin: LinearSystem, frequencies, *, variant: str = "full", u_h=None,
+                        n_harmonics: int = 16, n_iter: int = 30) -> dict:
+    """Small-signal fundamental response M_e -> θ, ω including the kinks (harmonic balance).
+
+    At rest the model sits on kinks (module docstring), so its small-signal response is
+    positively homogeneous but not linear: the periodic response to A sin(2πft) scales with A,
+    yet its fundamental differs from any single linearisation.  This computes that fundamental
+    exactly in the limit A -> 0: the periodic solution of the piecewise-linear limit
+    F(δx) = (f(x* + h δx) - f(x*))/h (the model's own right-hand side, h = ``HB_STEP``; the
+    reflex likewise, with its delays exact in the frequency domain) by harmonic balance with
+    ``n_harmonics`` harmonics on 4 × ``n_harmonics`` samples per period, iterating
+    X_k = Δ(jkω)^{-1}(b U_k + N_k(X)) with N the remainder F - A0 δx.
+
+    Args:
+        params: unbatched :class:`~wristjax.params.Params`; lin: from :func:`linearise`
+            (batch ``B``) with the same ``variant`` and ``u_h``; frequencies: (F,) [Hz] (> 0).
+        n_harmonics, n_iter: static ints.
+
+    Returns:
+        dict with ``theta``, ``omega`` (complex ``B + (F,)``, as in :func:`frequency_response`)
+        and ``change`` (``B + (F,)``: relative change of the last iteration; converged when small).
+    """
+    check_variant(variant, LINEAR_VARIANTS)
+    f = np.asarray(frequencies, float).ravel()
+    if f.size == 0 or np.any(~np.isfinite(f)) or np.any(f <= 0):
+        raise ValueError("frequencies must be a non-empty array of finite values > 0 Hz")
+    if variant == "reduced":  # smooth: the linearisation is exact
+        H = frequency_response(lin, f)
+        return dict(theta=H["theta"], omega=H["omega"], change=jnp.zeros(H["theta"].shape))
+    dt = _dtype(params)
+    M = params.n_muscles
+    uh = jnp.broadcast_to(jnp.asarray(0.0 if u_h is None else u_h, dt), (M,))
+    batch = lin.theta.shape
+    flat = jax.tree.map(lambda v: v.reshape((-1,) + v.shape[len(batch):]), lin)
+    th, om, ch = _hb_flat(params, flat, uh, jnp.asarray(f, dt), variant, int(n_harmonics), int(n_iter))
+    shp = batch + f.shape
+    return dict(theta=th.reshape(shp), omega=om.reshape(shp), change=ch.reshape(shp))
+
+
+@partial(jax.jit, static_argnums=(4, 5, 6))
+def _hb_flat(params, flat, u_h, f, variant, n_harm, n_iter):
+    def point(L):
+        e_a = channel_to_muscles(params, jnp.stack([L.e_af, L.e_ae]))
+        return jax.vmap(lambda ff: _hb_one(params, L, e_a, u_h, ff, variant, n_harm, n_iter))(f)
+
+    return jax.vmap(point)(flat)
