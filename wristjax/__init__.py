@@ -79,4 +79,15 @@ from .sensitivity import (  # noqa: E402
     zero_torque_sensitivity,
 )
 
+from . import linear  # noqa: E402,F401  joint impedance by exact linearisation (issue 13)
+from .linear import LinearSystem, characteristic_roots, describing_response, frequency_response, linearise  # noqa: E402
+from .impedance import (  # noqa: E402
+    ImpedanceMap,
+    claim_search,
+    damping_along_c0,
+    impedance_at,
+    impedance_map,
+    stability_map,
+)
+
 __version__ = "0.1.0"

@@ -15,7 +15,7 @@ import os
 import sys
 from pathlib import Path
 
-COMMANDS = ("run", "simulate", "sweep", "tremor", "fit")
+COMMANDS = ("run", "simulate", "sweep", "tremor", "fit", "impedance")
 
 
 def build_parser() -> argparse.ArgumentParser:

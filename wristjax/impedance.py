@@ -32,7 +32,7 @@ import numpy as np
 # --- the only names imported from the rest of the package (remap here after a re-layout) ---
 from .equilibrium import f0, k_c_at, zero_torque_curve
 from .joint import gravity_moment, passive_moment
-from .linear import characteristic_roots, joint_impedance, linearise
+from .linear import characteristic_roots, describing_response, joint_impedance, linearise
 from .params import Params
 from .tremor import simulate_point
 
@@ -323,7 +323,9 @@ def compare_with_simulation(params: Params, u_c0, frequencies, *, amplitude: flo
     Returns:
         dict: ``u_c0``, ``frequency`` (P,) and per variant ``<v>_att_sim``, ``<v>_att_lin``,
         ``<v>_phase_sim``, ``<v>_phase_lin`` [rad], ``<v>_att_err`` (relative), ``<v>_phase_err``
-        [deg] (linear minus simulated, wrapped), ``<v>_ok`` (both sides ok) (P,) numpy arrays.
+        [deg] (linear minus simulated, wrapped), the same with ``_hb`` for the harmonic-balance
+        small-signal response (:func:`wristjax.linear.describing_response`), ``<v>_ok`` (both
+        sides ok) (P,) numpy arrays.
     """
     u = np.asarray(u_c0, float).ravel()
     fr = _check_freq(frequencies)
@@ -349,7 +351,14 @@ def compare_with_simulation(params: Params, u_c0, frequencies, *, amplitude: flo
         amp, ph, ok = sim(v, ef, ee, fr, kc)
         d = impedance_at(params, ef, ee, fr, variant=v, k_c=kc if v == "reduced" else None)
         att_lin, ph_lin = d["attenuation"][idx, idx], d["phase"][idx, idx]
+        lin = linearise(params, ef, ee, variant=v, k_c=kc if v == "reduced" else None)
+        hb = np.asarray(describing_response(params, lin, fr, variant=v)["theta"])[idx, idx]
+        href = np.asarray(_reference_response(params, jnp.asarray(fr, dtp)))
+        out[f"{v}_att_hb"] = np.abs(hb / href)
+        out[f"{v}_phase_hb"] = np.angle(hb)
         att_sim = amp / ref_amp
+        out[f"{v}_att_err_hb"] = out[f"{v}_att_hb"] / att_sim - 1.0
+        out[f"{v}_phase_err_hb"] = np.degrees(np.angle(np.exp(1j * (np.angle(hb) - ph))))
         out[f"{v}_att_sim"], out[f"{v}_att_lin"] = att_sim, att_lin
         out[f"{v}_phase_sim"], out[f"{v}_phase_lin"] = ph, ph_lin
         out[f"{v}_att_err"] = att_lin / att_sim - 1.0

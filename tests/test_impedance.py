@@ -1,0 +1,164 @@
+"""Joint impedance by exact linearisation (issue 13): statics, delay, simulation, gradients, errors.
+
+Independent references: the static stiffness of :func:`wristjax.stiffness` (implicit derivative of
+the settled moments), the existing tremor point simulations and harmonic-fit metrics
+(:func:`wristjax.tremor.simulate_point`), central finite differences, and a refinement of the
+collocation (more nodes) for the characteristic roots.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import wristjax as wj
+from wristjax import impedance as I
+from wristjax import linear as L
+
+U3 = np.array([0.15, 0.5, 0.85])
+
+
+@pytest.fixture(scope="module")
+def p3():
+    return wj.default_params()
+
+
+@pytest.fixture(scope="module")
+def curve(p3):
+    return wj.zero_torque_curve(p3)
+
+
+@pytest.fixture(scope="module")
+def coact(curve):
+    ef, ee = wj.f0(curve, jnp.asarray(U3))
+    return np.asarray(ef), np.asarray(ee)
+
+
+@pytest.fixture(scope="module")
+def lin_full(p3, coact):
+    return L.linearise(p3, *coact, variant="full")
+
+
+@pytest.fixture(scope="module")
+def lin_simp(p3, coact):
+    return L.linearise(p3, *coact, variant="simplified")
+
+
+def test_linearised_rest_state_is_the_static_one(lin_full, lin_simp):
+    """Every rate vanishes at the solved steady state, the delayed reflex equals its static value."""
+    for lin in (lin_full, lin_simp):
+        assert np.all(np.asarray(lin.status) == 0)
+        assert np.all(np.asarray(lin.ok))
+        assert np.max(np.asarray(lin.rate_residual)) < 1e-9
+
+
+@pytest.mark.parametrize("variant", ["full", "simplified"])
+def test_static_limit_equals_existing_stiffness(p3, coact, lin_full, lin_simp, variant):
+    """Z(f -> 0) = k_total and the muscles' part = k_c of wristjax.stiffness, to 1e-6 relative."""
+    lin = lin_full if variant == "full" else lin_simp
+    z = L.joint_impedance(lin, jnp.array([0.0]))["Z"][:, 0]
+    k = wj.stiffness(p3, lin.theta, *coact, variant=variant)
+    np.testing.assert_allclose(np.real(z), k["k_total"], rtol=1e-6)
+    assert np.max(np.abs(np.imag(z))) < 1e-9
+    d = I.impedance_at(p3, *coact, [0.0, 1e-3], variant=variant)
+    np.testing.assert_allclose(d["stiffness_muscle"][:, 0], k["k_c"], rtol=1e-6)
+    np.testing.assert_allclose(d["stiffness_muscle"][:, 1], k["k_c"], rtol=1e-5)  # continuous at 0
+
+
+def test_reduced_variant_is_the_spring_k_c(p3, coact):
+    """The reduced model's impedance is J s² + b_p s + k_p' + k_c exactly (eqs. (13)-(14))."""
+    kc = np.array([0.7, 1.1, 2.0])
+    lin = L.linearise(p3, *coact, variant="reduced", k_c=kc)
+    f = np.array([0.0, 5.0])
+    z = np.asarray(L.joint_impedance(lin, f)["Z"])
+    jp = p3.joint
+    kp = float(jax.grad(lambda th: wj.joint.passive_moment(th, 0.0, jp))(0.0))
+    w = 2 * np.pi * f
+    np.testing.assert_allclose(z, -float(jp.J) * w**2 + 1j * w * float(jp.b_p) + kp + kc[:, None], rtol=1e-9)
+
+
+def test_delay_enters_as_exp_minus_s_tau(p3, coact):
+    """With taut spindles (u_gamma > 0) the reflex loop is exact: Δ(s) uses e^{-sτ}; changing
+    τ changes H as the exact formula says, and the roots are converged characteristic roots."""
+    p = p3.replace(u_gamma=jnp.full((3,), 0.1))
+    lin = L.linearise(p, coact[0][1], coact[1][1], variant="full")
+    assert float(jnp.max(jnp.abs(lin.G))) > 0  # the reflex is live
+    s = 2j * np.pi * 7.0
+    D = np.asarray(lin.A0) + np.asarray(lin.B_d) @ np.diag(np.exp(-s * np.asarray(lin.tau))) @ np.asarray(lin.G)
+    h_ref = np.linalg.solve(s * np.eye(D.shape[0]) - D, np.asarray(lin.b))[0]
+    h = complex(L.frequency_response(lin, jnp.array([7.0]))["theta"][0])
+    assert abs(h - h_ref) < 1e-10 * abs(h_ref)
+    r16 = L.characteristic_roots(lin, n_cheb=16)
+    r32 = L.characteristic_roots(lin, n_cheb=32)
+    assert bool(jnp.all(r16["converged"][:2]))
+    np.testing.assert_allclose(np.asarray(r16["roots"][:2]), np.asarray(r32["roots"][:2]), rtol=1e-8)
+    # each root makes Δ singular
+    for z in np.asarray(r16["roots"][:2]):
+        sv = np.linalg.svd(np.asarray(L.characteristic_matrix(lin, jnp.asarray(z))), compute_uv=False)
+        assert sv[-1] / sv[0] < 1e-10
+
+
+def test_vmapped_map_equals_single_points(p3, coact, lin_full):
+    f = jnp.array([4.0, 9.0])
+    H = L.frequency_response(lin_full, f)["theta"]
+    one = L.linearise(p3, float(coact[0][2]), float(coact[1][2]), variant="full")
+    np.testing.assert_allclose(np.asarray(L.frequency_response(one, f)["theta"]), np.asarray(H[2]), rtol=1e-10)
+
+
+def test_agreement_with_simulation_few_points(p3, curve):
+    """Attenuation and phase vs the simulated steady-state harmonic (existing tremor metrics)."""
+    r = I.compare_with_simulation(p3, [0.3, 0.8], [5.0, 10.0], amplitude=0.001, duration=2.0, t_transient=1.0,
+                                  curve=curve)
+    for v in ("full", "simplified"):
+        assert np.all(r[f"{v}_ok"])
+        assert np.max(np.abs(r[f"{v}_att_err"])) < 0.02, v
+        assert np.max(np.abs(r[f"{v}_phase_err"])) < 2.0, v
+        assert np.max(np.abs(r[f"{v}_att_err_hb"])) < 0.005, v
+        assert np.max(np.abs(r[f"{v}_phase_err_hb"])) < 0.5, v
+
+
+@pytest.mark.slow
+def test_agreement_with_simulation_20_points(p3, curve):
+    """The issue's table: 20 random (u_c0, f) points, A = 0.01 N·m, 2 % and 2 degrees."""
+    rng = np.random.default_rng(13)
+    u, f = rng.uniform(0, 1, 20), rng.uniform(3, 12, 20)
+    r = I.compare_with_simulation(p3, u, f, amplitude=0.01, curve=curve)
+    for v in ("full", "simplified"):
+        assert np.all(r[f"{v}_ok"])
+        assert np.max(np.abs(r[f"{v}_att_err_hb"])) < 0.02, v
+        assert np.max(np.abs(r[f"{v}_phase_err_hb"])) < 2.0, v
+
+
+def test_impedance_gradient_matches_finite_differences(p3, coact):
+    """d|Z(5 Hz)|/d eps0_se and d/d k_rfs (taut spindles, live reflex) vs central differences."""
+    ef, ee = float(coact[0][1]), float(coact[1][1])
+
+    def mag(scale_eps, scale_k):
+        mp = p3.muscles
+        p = p3.replace(eps0_se=mp.eps0_se * scale_eps, k_rfs=mp.k_rfs * scale_k, u_gamma=jnp.full((3,), 0.1))
+        lin = L.linearise(p, ef, ee, variant="full")
+        return jnp.abs(L.joint_impedance(lin, jnp.array([5.0]))["Z"][0])
+
+    g = jax.grad(mag, argnums=(0, 1))(1.0, 1.0)
+    h = 1e-5
+    for i, gi in enumerate(g):
+        e = np.eye(2)[i] * h
+        fd = (mag(1.0 + e[0], 1.0 + e[1]) - mag(1.0 - e[0], 1.0 - e[1])) / (2 * h)
+        assert abs(float(gi) - float(fd)) < 1e-5 * max(abs(float(fd)), 1e-3), (i, float(gi), float(fd))
+
+
+def test_bad_input_raises(p3, curve):
+    with pytest.raises(ValueError, match="variant"):
+        L.linearise(p3, 0.1, 0.1, variant="rigid")
+    with pytest.raises(ValueError, match="k_c"):
+        L.linearise(p3, 0.1, 0.1, variant="reduced")
+    with pytest.raises(ValueError, match="e_af"):
+        L.linearise(p3, 1.5, 0.1)
+    with pytest.raises(ValueError, match="frequencies"):
+        I.impedance_at(p3, 0.1, 0.1, [-1.0])
+    with pytest.raises(ValueError, match="u_c0"):
+        I.impedance_map(p3, u_c0=[1.2], curve=curve)
+    with pytest.raises(ValueError, match="axes"):
+        I.claim_search(p3, axes=("eps0_se", "gain"))
