@@ -237,6 +237,31 @@ ax[1].legend(fontsize=7)
 fig.tight_layout()
 for v in amap.attenuation:
     print(f"attenuation ratio at 5 Hz, {v:>10s}:", np.round(amap.attenuation[v][:, j5], 3))'''),
+    md("""## Joint impedance by exact linearisation (issue 13)
+
+The same question in the small-signal regime, without simulating: `wj.impedance_map` linearises each
+variant about its equilibrium (state matrices by `jax.jacfwd`, the reflex delay exact as e^{-sτ}) and
+returns stiffness, damping, the muscles' part of Z(f) = M_e/θ and the small-signal attenuation on any
+u_c0 × f grid in one compiled call.  Its f → 0 limit is the static k_c."""),
+    code('''\
+IMP_VARIANTS = ("simplified", "reduced") if QUICK else ("full", "simplified", "reduced")
+Ui = np.linspace(0.0, 1.0, 3 if QUICK else 41)
+fi = np.linspace(0.5, 15.0, 4 if QUICK else 30)
+imap = wj.impedance_map(params, u_c0=Ui, frequencies=fi, variants=IMP_VARIANTS, roots=False)
+fig, ax = plt.subplots(1, 2, figsize=(12, 3.6))
+for v, col in zip(IMP_VARIANTS, "rgb"):
+    if v == "reduced":
+        continue
+    b = wj.damping_along_c0(imap, variant=v)
+    ax[0].plot(Ui, b["b_c"], col, label=f"{v}: b_c in 4-12 Hz")
+    j = int(np.argmin(np.abs(fi - 8.0)))
+    ax[1].plot(Ui, imap.variants[v]["attenuation"][:, j], col, label=f"{v}, {fi[j]:.1f} Hz (small signal)")
+ax[0].set(xlabel="u_c0", ylabel="muscles' damping [N·m·s/rad]", title="co-contraction contribution to damping")
+ax[1].axhline(1.0, color="0.5", lw=0.8)
+ax[1].set(xlabel="u_c0", ylabel="attenuation ratio", title="small-signal attenuation")
+for a in ax:
+    a.legend(fontsize=7)
+fig.tight_layout()'''),
     md("""## Answer
 
 (Numbers from the full-size run with the default parameters; the tremor study behind them is in the

@@ -334,13 +334,12 @@ def compare_with_simulation(params: Params, u_c0, frequencies, *, amplitude: flo
     curve = zero_torque_curve(params) if curve is None else curve
     ef, ee = (np.asarray(x) for x in f0(curve, jnp.asarray(u)))
     kc = np.asarray(k_c_at(curve, jnp.asarray(u)))
-    kw = dict(amplitude=amplitude, duration=duration, t_transient=t_transient, dt=dt, save_every=save_every)
     dtp = _dtype(params)
 
     def sim(variant, a, b, f, k):
-        run = jax.jit(jax.vmap(lambda a, b, f, k: simulate_point(params, e_af=a, e_ae=b, frequency=f, k_c=k,
-                                                                  variant=variant, **kw)))
-        m, ok, st = run(*(jnp.asarray(x, dtp) for x in (a, b, f, k)))
+        m, ok, st = _sim_batch(params, *(jnp.asarray(x, dtp) for x in (a, b, f, k)), jnp.asarray(amplitude, dtp),
+                               variant=variant, duration=float(duration), t_transient=float(t_transient),
+                               dt=float(dt), save_every=int(save_every))
         return np.asarray(m.theta_amplitude), np.asarray(m.theta_phase), np.asarray(ok) & (np.asarray(st) == 0)
 
     z = np.zeros_like(u)
@@ -365,3 +364,19 @@ def compare_with_simulation(params: Params, u_c0, frequencies, *, amplitude: flo
         out[f"{v}_phase_err"] = np.degrees(np.angle(np.exp(1j * (ph_lin - ph))))
         out[f"{v}_ok"] = ok & ref_ok & d["ok"]
     return out
+
+
+_SIM_CACHE: dict = {}
+
+
+def _sim_batch(params, e_af, e_ae, f, k_c, amplitude, *, variant, duration, t_transient, dt, save_every):
+    """vmapped :func:`wristjax.tremor.simulate_point` over points; compiled once per params object and
+    options (the parameters are closed over: the point simulation sizes its delay line from them)."""
+    key = (id(params), variant, duration, t_transient, dt, save_every)
+    if key not in _SIM_CACHE:
+        def one(a, b, ff, k, amp):
+            return simulate_point(params, e_af=a, e_ae=b, amplitude=amp, frequency=ff, k_c=k, variant=variant,
+                                  duration=duration, t_transient=t_transient, dt=dt, save_every=save_every)
+
+        _SIM_CACHE[key] = (params, jax.jit(jax.vmap(one, in_axes=(0, 0, 0, 0, None))))
+    return _SIM_CACHE[key][1](e_af, e_ae, f, k_c, amplitude)

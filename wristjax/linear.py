@@ -12,21 +12,24 @@ function from the tremor moment M_e to θ and ω is
 
     H(s) = C (s I - A0 - B_d diag(e^{-s τ}) G)^{-1} b.
 
-**Kinks.**  The steady state sits exactly on three kinks of the model: the force-velocity
-curve at v = 0 (eccentric slope 2× the concentric one), the activation rate at e_m = a
-(T_act rising, T_deact falling) and, for a slack passive spindle, the passive force at
-l_if = 1.  A one-sided derivative there depends on rounding.  :func:`linearise` takes the
-Jacobians at x* ± η d (d a fixed generic direction, η = 1e-7 in state units) and averages
-them.  Where the right-hand side is smooth this is the Jacobian to O(η²); at a kink it is
-the mean of the two one-sided slopes, which is the describing-function (fundamental-harmonic)
-gain of a kink driven by a sinusoid (f(x) = ½(c₊ + c₋) x + ½(c₊ - c₋)|x|, and |x| of a
-sinusoid has even harmonics only).  Every small-signal number of this module is the
-fundamental of the periodic response in that sense; the test suite checks it against
-simulations (tests/test_impedance.py).  The spindle threshold max(ε_if, 0) and the reflex
-clip max(·, 0) are not on a kink at rest with the MODEL.md §8 convention (a slack passive
-spindle rests at l_if = 1, ε_if = (l_m - 1)/φ < 0: reflex silent; a taut one has
-u_rf = k_rfs ε_if > 0, clip inactive, and its dynamic term k_rfd ε̇ enters through the
-velocities of the current state).
+**Kinks.**  The steady state sits exactly on kinks of the model: the force-velocity curve at
+v = 0 (eccentric slope 2× the concentric one), the activation rate at e_m = a (T_act rising,
+T_deact falling) and, for a slack passive spindle, the passive force at l_if = 1.  There the
+small-signal response is positively homogeneous (it scales with the tremor amplitude) but not
+linear, and a one-sided derivative would depend on rounding.  :func:`linearise` takes the
+Jacobians at x* ± η d (d a fixed generic direction, η = 1e-7 in state units), sorts each row
+into its two one-sided slopes and averages them: arithmetically (the describing-function gain
+of a kink driven by a sinusoid, f = ½(c₊ + c₋) x + ½(c₊ - c₋)|x|, |x| of a sinusoid having even
+harmonics only), except on the rows of a solved CE velocity (compliant tendon), where the
+damping rather than its inverse is averaged (harmonic mean of the slopes).  Where the
+right-hand side is smooth both are the Jacobian to O(η²).  This linearisation is within about
+2 % / 1° of simulations at small amplitude (tests/test_impedance.py); the exact small-signal
+fundamental including the kinks' harmonics is :func:`describing_response` (harmonic balance of
+the piecewise-linear limit of the model's own right-hand side), within 0.2 % / 0.2° of
+simulations at A = 1 mN·m.  The spindle threshold max(ε_if, 0) and the reflex clip max(·, 0)
+are off their kinks at rest with the MODEL.md §8 convention (a slack passive spindle rests at
+l_if = 1, ε_if = (l_m - 1)/φ < 0: reflex silent; a taut one has u_rf = k_rfs ε_if > 0, clip
+inactive, and its dynamic term k_rfd ε̇ enters through the velocities of the current state).
 
 **FES.**  Stimulation given as excitation (``e_af``/``e_ae``, as in every map) has no
 pulse state; the linearisation is about the constant-excitation steady state.
@@ -90,6 +93,8 @@ class LinearSystem:
     ``rate_residual`` (max |f(x*)| over the states [state units/s] plus the reflex mismatch
     |g(x*) - u_rf*|: the linearised steady state is the static one when this is ~0),
     ``status`` (equilibrium status, 0 = converged) and ``ok`` (converged and residual small).
+    ``A_pos``, ``A_neg`` (n, n): the one-sided Jacobians (row r on the side of its kinks where
+    rate r is positive / negative; equal to ``A0`` on smooth rows).
     State index 0 is θ and 1 is ω (the outputs C).
     """
 
@@ -406,7 +411,9 @@ def characteristic_roots(lin: LinearSystem, *, n_roots: int = 6, n_cheb: int = 2
 
     Chebyshev collocation of the infinitesimal generator (Breda et al. 2005; ``n_cheb`` + 1
     nodes on [-max τ, 0]), then ``n_newton`` Newton steps on det Δ(s) from each of the
-    ``n_roots`` rightmost eigenvalues with Im s >= 0 (module docstring).  For systems without
+    ``n_roots`` rightmost eigenvalues with Im s >= 0 (module docstring).  Only the modes that can
+    move the joint are returned: states that never feed back into θ and ω (such as the neutral
+    intrafusal length of a slack passive spindle) are left out.  For systems without
     a delayed feedback (B_d G = 0) this reduces to the eigenvalues of A0.  Runs on CPU (general
     eigenvalues); jit/vmap-able.
 
@@ -432,11 +439,27 @@ def characteristic_roots(lin: LinearSystem, *, n_roots: int = 6, n_cheb: int = 2
                 frequency=jnp.imag(r) / (2 * jnp.pi), damping_ratio=-jnp.real(r) / jnp.abs(r))
 
 
+def _joint_modes_only(L):
+    """The system with the states that never feed back into θ, ω (directly or through other states)
+    moved to s = -1e6 (rows zeroed): block-triangular, so every root of the modes that move θ is kept.
+    Such states are e.g. the intrafusal length of a slack passive spindle, neutral (s = 0) by
+    MODEL.md §8 (a continuum of rest states), and its activation."""
+    n = L.A0.shape[-1]
+    W = (jnp.abs(L.A0) + jnp.abs(L.B_d @ L.G)) > 0.0  # W[i, j]: state j enters rate i
+    seen = jnp.zeros((n,), bool).at[:2].set(True)
+    seen = jax.lax.fori_loop(0, n, lambda _, s: s | jnp.any(W & s[:, None], axis=0), seen)
+    keep = seen[:, None]
+    A0 = jnp.where(keep, L.A0, 0.0) - jnp.diag(jnp.where(seen, 0.0, 1e6))
+    return LinearSystem(**{**{f.name: getattr(L, f.name) for f in fields(L)}, "A0": A0,
+                           "B_d": jnp.where(keep, L.B_d, 0.0)})
+
+
 @partial(jax.jit, static_argnums=(1, 2, 3))
 def _roots_flat(flat, n_roots, n_cheb, n_newton):
     joint_only = flat.A0.shape[-1] == 2  # simplified / no_muscle / reduced: no delayed feedback
 
     def one(L):
+        L = _joint_modes_only(L)
         ev = jnp.linalg.eigvals(L.A0 if joint_only else _generator(L, n_cheb))
         key = jnp.where(jnp.imag(ev) >= -1e-9, jnp.real(ev), -jnp.inf)
         idx = jnp.argsort(-key)[:n_roots]
