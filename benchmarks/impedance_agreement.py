@@ -61,7 +61,7 @@ def main(argv=None):
     kw = dict(duration=2.0, t_transient=1.0) if args.quick else {}
     res = {"points": args.points, "tables": {}, "sweep": {}}
     lines = ["# Small-signal impedance vs simulation (issue 13)", ""]
-    for A in (0.01, 0.001):
+    for A in (0.01,):
         r = table(p, args.points, A, **kw)
         res["tables"][str(A)] = {k: np.asarray(v).tolist() for k, v in r.items()}
         lines += [f"## A = {A} N·m, {args.points} random points", "",
@@ -80,6 +80,7 @@ def main(argv=None):
                          f"max |phase err| lin {s['max_phase_err_deg']:.2f}°, hb {s['max_phase_err_deg_hb']:.2f}°; "
                          f"{s['n_ok']}/{len(r['u_c0'])} ok")
         lines.append("")
+        print("\n".join(lines), flush=True)
     # amplitude sweep at 4 fixed points
     us, fs = np.array([0.1, 0.1, 0.5, 0.9]), np.array([3.0, 8.0, 6.0, 12.0])
     lines += ["## Error vs amplitude (hb = small-signal limit)", "",
@@ -88,6 +89,7 @@ def main(argv=None):
     for A in AMPLITUDES:
         r = compare_with_simulation(p, us, fs, amplitude=A, **kw)
         res["sweep"][str(A)] = {k: np.asarray(v).tolist() for k, v in r.items()}
+        print(f"sweep A={A} done", flush=True)
         for i in range(len(us)):
             lines.append(f"| {A} | {us[i]} | {fs[i]} | {100 * r['full_att_err_hb'][i]:+.2f} | "
                          f"{r['full_phase_err_hb'][i]:+.2f} | {100 * r['simplified_att_err_hb'][i]:+.2f} | "

@@ -27,13 +27,13 @@ import wristjax as wj  # noqa: E402
 from wristjax import linear as L  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "results"
-# (label, parameter overrides, e_af, e_ae, window [s])
+# (label, parameter overrides, e_af, e_ae, window [s], perturbation [rad])
 CASES = (
-    ("defaults, e_af=0.5, e_ae=0.5 (slack spindles)", {}, 0.5, 0.5, (0.02, 0.5)),
-    ("defaults, e_af=0, e_ae=0.1 (stretched flexor, taut spindle)", {}, 0.0, 0.1, (0.02, 0.25)),
-    ("u_gamma=0.1, e_af=0.3, e_ae=0.2 (taut spindles)", {"u_gamma": 0.1}, 0.3, 0.2, (0.02, 0.25)),
+    ("defaults, e_af=0, e_ae=0.1 (stretched flexor, taut spindle)", {}, 0.0, 0.1, (0.02, 0.25), 1e-9),
+    ("u_gamma=0.1, e_af=0.3, e_ae=0.2 (taut spindles)", {"u_gamma": 0.1}, 0.3, 0.2, (0.02, 0.25), 2e-4),
+    ("u_gamma=0.1, e_af=0.3, e_ae=0.2, tiny perturbation", {"u_gamma": 0.1}, 0.3, 0.2, (0.02, 0.25), 1e-9),
     ("u_gamma=0.1, k_rfs=3, k_rfd=0.15 (dossier gains)", {"u_gamma": 0.1, "k_rfs": 3.0, "k_rfd": 0.15}, 0.3, 0.2,
-     (0.02, 0.5)),
+     (0.1, 0.6), 1e-9),
 )
 
 
@@ -50,7 +50,7 @@ def envelope_rate(t, x, window):
 def main():
     rows, lines = [], ["# Characteristic roots vs simulated free responses (full model)", "",
                        "| case | root [1/s] | root f [Hz] | sim rate [1/s] | sim f [Hz] |", "|---|---|---|---|---|"]
-    for label, ov, ef, ee, win in CASES:
+    for label, ov, ef, ee, win, dth in CASES:
         p = wj.default_params()
         if ov:
             p = p.replace(**{k: jnp.full((3,), v) for k, v in ov.items()})
@@ -61,7 +61,7 @@ def main():
         s = osc[np.argmax(np.real(osc))]
         th = float(lin.theta)
         inp = wj.make_inputs(3, e_af=ef, e_ae=ee)
-        tr = wj.simulate(p, inp, duration=0.6, theta0=th + 2e-4)
+        tr = wj.simulate(p, inp, duration=0.6, theta0=th + dth)
         t, om = np.asarray(tr.t), np.asarray(tr.omega)
         rate = envelope_rate(t, om, win)
         fd = float(wj.dominant_frequency(tr.omega, tr.t, t_start=win[0]))

@@ -279,7 +279,12 @@ README section "Tremor suppression".)
   inertial term J ω² ≈ 2.9 N·m/rad at 5 Hz, so it has no damping from the muscles and amplifies the
   tremor at most points (ratio > 1 in the map): the low-frequency stiffness alone does not explain
   tremor attenuation at 3–12 Hz; muscle damping and tendon dynamics do.  It holds only near the full
-  model's own resonance."""),
+  model's own resonance.
+* **Impedance (small signal, `wj.impedance_map`):** the muscles' damping in the 4–12 Hz band grows
+  with co-contraction from ≈ 0.01 to 0.41 N·m·s/rad in the full model and to 1.42 N·m·s/rad in the
+  simplified one; the compliant tendon turns much of the fibres' force–velocity damping into a series
+  spring, which is why the full model damps less and resonates (attenuation > 1) above a crossover
+  frequency.  The f → 0 limit of the muscles' impedance equals the static k_c (≤ 1e-6 relative)."""),
 ]
 
 # -----------------------------------------------------------------------------------------

@@ -422,7 +422,8 @@ def characteristic_roots(lin: LinearSystem, *, n_roots: int = 6, n_cheb: int = 2
         n_roots, n_cheb, n_newton: static ints.
 
     Returns:
-        dict: ``roots`` complex ``B + (n_roots,)`` [1/s] sorted by decreasing real part,
+        dict: ``roots`` complex ``B + (R,)`` [1/s] sorted by decreasing real part (R = ``n_roots``, or
+        2 for the joint-only variants),
         ``residual`` ``B + (n_roots,)`` (σ_min/σ_max of Δ at the root: ~1e-12 for a converged
         root; roots above ``ROOT_TOL`` are ranked last and flagged in ``converged``), ``abscissa``
         ``B`` (largest real part of a converged root [1/s]: > 0 unstable), ``frequency``
@@ -432,7 +433,8 @@ def characteristic_roots(lin: LinearSystem, *, n_roots: int = 6, n_cheb: int = 2
     batch = lin.theta.shape
     flat = jax.tree.map(lambda v: v.reshape((-1,) + v.shape[len(batch):]), lin)
     r, res = _roots_flat(flat, int(n_roots), int(n_cheb), int(n_newton))
-    r, res = r.reshape(batch + (n_roots,)), res.reshape(batch + (n_roots,))
+    k = r.shape[-1]  # n_roots, or fewer for a joint-only system (2 states, no delay)
+    r, res = r.reshape(batch + (k,)), res.reshape(batch + (k,))
     valid = res < ROOT_TOL
     return dict(roots=r, residual=res, abscissa=jnp.max(jnp.where(valid, jnp.real(r), -jnp.inf), axis=-1),
                 converged=valid,
@@ -462,7 +464,7 @@ def _roots_flat(flat, n_roots, n_cheb, n_newton):
         L = _joint_modes_only(L)
         ev = jnp.linalg.eigvals(L.A0 if joint_only else _generator(L, n_cheb))
         key = jnp.where(jnp.imag(ev) >= -1e-9, jnp.real(ev), -jnp.inf)
-        idx = jnp.argsort(-key)[:n_roots]
+        idx = jnp.argsort(-key)[:min(n_roots, ev.shape[0])]
         s0 = ev[idx]
         s0 = jnp.real(s0) + 1j * jnp.abs(jnp.imag(s0))
         s, res = jax.vmap(lambda z: _newton_root(L, z, n_newton))(s0)
