@@ -105,7 +105,7 @@ def run(quick: bool = False) -> dict:
     big = time_jax(_impedance_fn(), p, efb, eeb, jnp.linspace(0.4, 20.0, Fb), repeats=3)
     timings[f"impedance_map_{Ub}x{Fb}"] = dict(compile_s=big["compile_s"], run_s=big["run_s"], repeats=3,
                                                n=Ub * Fb, per_item_s=big["run_s"] / (Ub * Fb),
-                                               note="full model: linearise (incl. equilibrium solves) + joint_impedance")
+                                               note="full: linearise (incl. equilibrium solves) + joint_impedance")
     return dict(
         timings=timings,
         ratios={"simulated_vs_linear_map_run": sim_run / lin["run_s"],

@@ -81,19 +81,19 @@ def main(argv=None):
                          f"{s['n_ok']}/{len(r['u_c0'])} ok")
         lines.append("")
         print("\n".join(lines), flush=True)
-    # amplitude sweep at 4 fixed points
+    # amplitude sweep at 4 fixed points, all amplitudes in one call (paired points)
     us, fs = np.array([0.1, 0.1, 0.5, 0.9]), np.array([3.0, 8.0, 6.0, 12.0])
-    lines += ["## Error vs amplitude (hb = small-signal limit)", "",
-              "| A [N·m] | u_c0 | f [Hz] | full err % | full dphase ° | simplified err % | simplified dphase ° |",
-              "|---|---|---|---|---|---|---|"]
-    for A in AMPLITUDES:
-        r = compare_with_simulation(p, us, fs, amplitude=A, **kw)
-        res["sweep"][str(A)] = {k: np.asarray(v).tolist() for k, v in r.items()}
-        print(f"sweep A={A} done", flush=True)
-        for i in range(len(us)):
-            lines.append(f"| {A} | {us[i]} | {fs[i]} | {100 * r['full_att_err_hb'][i]:+.2f} | "
-                         f"{r['full_phase_err_hb'][i]:+.2f} | {100 * r['simplified_att_err_hb'][i]:+.2f} | "
-                         f"{r['simplified_phase_err_hb'][i]:+.2f} |")
+    AA = np.repeat(AMPLITUDES, len(us))
+    r = compare_with_simulation(p, np.tile(us, len(AMPLITUDES)), np.tile(fs, len(AMPLITUDES)), amplitude=AA, **kw)
+    res["sweep"] = {k: np.asarray(v).tolist() for k, v in r.items()}
+    lines += ["## Error vs amplitude (against the small-signal limit hb and the linearisation lin)", "",
+              "| A [N·m] | u_c0 | f [Hz] | full hb % | full hb ° | full lin % | simplified hb % | simplified hb ° |"
+              " simplified lin % |", "|---|---|---|---|---|---|---|---|---|"]
+    for i in range(len(AA)):
+        lines.append(f"| {AA[i]} | {r['u_c0'][i]} | {r['frequency'][i]} | {100 * r['full_att_err_hb'][i]:+.2f} | "
+                     f"{r['full_phase_err_hb'][i]:+.2f} | {100 * r['full_att_err'][i]:+.2f} | "
+                     f"{100 * r['simplified_att_err_hb'][i]:+.2f} | {r['simplified_phase_err_hb'][i]:+.2f} | "
+                     f"{100 * r['simplified_att_err'][i]:+.2f} |")
     lines.append(f"\n(total {time.time() - t0:.0f} s)")
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "impedance_agreement.json").write_text(json.dumps(res, indent=1))

@@ -36,7 +36,8 @@ from .linear import characteristic_roots, describing_response, joint_impedance, 
 from .params import Params
 from .tremor import simulate_point
 
-__all__ = ["ImpedanceMap", "impedance_at", "compare_with_simulation", "impedance_map", "damping_along_c0", "stability_map",
+__all__ = ["ImpedanceMap", "impedance_at", "compare_with_simulation", "impedance_map", "damping_along_c0",
+           "stability_map", "band_mask",
            "claim_search", "TREMOR_BAND", "CLAIM_RANGES"]
 
 #: tremor band [Hz] over which the damping and attenuation summaries are averaged
@@ -318,7 +319,8 @@ def compare_with_simulation(params: Params, u_c0, frequencies, *, amplitude: flo
 
     Args:
         params: :class:`~wristjax.params.Params`; u_c0, frequencies: (P,) paired points
-            ([0, 1], [Hz]); amplitude: A [N·m]; variants; duration, t_transient, dt [s]; save_every.
+            ([0, 1], [Hz]); amplitude: A [N·m], scalar or (P,) (one per point); variants; duration,
+            t_transient, dt [s]; save_every.
 
     Returns:
         dict: ``u_c0``, ``frequency`` (P,) and per variant ``<v>_att_sim``, ``<v>_att_lin``,
@@ -336,15 +338,19 @@ def compare_with_simulation(params: Params, u_c0, frequencies, *, amplitude: flo
     kc = np.asarray(k_c_at(curve, jnp.asarray(u)))
     dtp = _dtype(params)
 
+    amp = np.broadcast_to(np.asarray(amplitude, float), u.shape)
+
     def sim(variant, a, b, f, k):
-        m, ok, st = _sim_batch(params, *(jnp.asarray(x, dtp) for x in (a, b, f, k)), jnp.asarray(amplitude, dtp),
-                               variant=variant, duration=float(duration), t_transient=float(t_transient),
-                               dt=float(dt), save_every=int(save_every))
+        def one(a, b, ff, k, A):
+            return simulate_point(params, e_af=a, e_ae=b, amplitude=A, frequency=ff, k_c=k, variant=variant,
+                                  duration=duration, t_transient=t_transient, dt=dt, save_every=save_every)
+
+        m, ok, st = jax.jit(jax.vmap(one))(*(jnp.asarray(x, dtp) for x in (a, b, f, k, amp)))
         return np.asarray(m.theta_amplitude), np.asarray(m.theta_phase), np.asarray(ok) & (np.asarray(st) == 0)
 
     z = np.zeros_like(u)
     ref_amp, _, ref_ok = sim("no_muscle", z, z, fr, z)
-    out = dict(u_c0=u, frequency=fr, amplitude=float(amplitude))
+    out = dict(u_c0=u, frequency=fr, amplitude=np.array(amp))
     idx = np.arange(len(u))
     for v in variants:
         amp, ph, ok = sim(v, ef, ee, fr, kc)
@@ -364,19 +370,3 @@ def compare_with_simulation(params: Params, u_c0, frequencies, *, amplitude: flo
         out[f"{v}_phase_err"] = np.degrees(np.angle(np.exp(1j * (ph_lin - ph))))
         out[f"{v}_ok"] = ok & ref_ok & d["ok"]
     return out
-
-
-_SIM_CACHE: dict = {}
-
-
-def _sim_batch(params, e_af, e_ae, f, k_c, amplitude, *, variant, duration, t_transient, dt, save_every):
-    """vmapped :func:`wristjax.tremor.simulate_point` over points; compiled once per params object and
-    options (the parameters are closed over: the point simulation sizes its delay line from them)."""
-    key = (id(params), variant, duration, t_transient, dt, save_every)
-    if key not in _SIM_CACHE:
-        def one(a, b, ff, k, amp):
-            return simulate_point(params, e_af=a, e_ae=b, amplitude=amp, frequency=ff, k_c=k, variant=variant,
-                                  duration=duration, t_transient=t_transient, dt=dt, save_every=save_every)
-
-        _SIM_CACHE[key] = (params, jax.jit(jax.vmap(one, in_axes=(0, 0, 0, 0, None))))
-    return _SIM_CACHE[key][1](e_af, e_ae, f, k_c, amplitude)

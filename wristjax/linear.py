@@ -231,7 +231,8 @@ def _linearise_one(params, e_af, e_ae, u_h, k_c, variant, eq_opts):
         kJ = k_c_static / params.joint.J
         A0, A_pos, A_neg = (m.at[1, 0].add(-kJ) for m in (A0, A_pos, A_neg))
     ok = (status == 0) & (res < 1e-8) & jnp.all(jnp.isfinite(A0))
-    return LinearSystem(A0=A0, A_pos=A_pos, A_neg=A_neg, B_d=Bd, G=G, tau=tau, b=b, x=x, theta=theta, e_af=e_af, e_ae=e_ae,
+    return LinearSystem(A0=A0, A_pos=A_pos, A_neg=A_neg, B_d=Bd, G=G, tau=tau, b=b, x=x, theta=theta, e_af=e_af,
+                        e_ae=e_ae,
                         J=jnp.asarray(params.joint.J, dt), k_static=k_static, k_c_static=k_c_static,
                         rate_residual=res, status=status, ok=ok)
 
@@ -558,9 +559,11 @@ def describing_response(params: Params, lin: LinearSystem, frequencies, *, varia
         and ``change`` (``B + (F,)``: relative change of the last iteration; converged when small).
     """
     check_variant(variant, LINEAR_VARIANTS)
-    f = np.asarray(frequencies, float).ravel()
-    if f.size == 0 or np.any(~np.isfinite(f)) or np.any(f <= 0):
-        raise ValueError("frequencies must be a non-empty array of finite values > 0 Hz")
+    if not isinstance(frequencies, jax.core.Tracer):
+        fc = np.asarray(frequencies, float).ravel()
+        if fc.size == 0 or np.any(~np.isfinite(fc)) or np.any(fc <= 0):
+            raise ValueError("frequencies must be a non-empty array of finite values > 0 Hz")
+    f = jnp.ravel(jnp.asarray(frequencies))
     if variant == "reduced":  # smooth: the linearisation is exact
         H = frequency_response(lin, f)
         return dict(theta=H["theta"], omega=H["omega"], change=jnp.zeros(H["theta"].shape))
@@ -569,7 +572,7 @@ def describing_response(params: Params, lin: LinearSystem, frequencies, *, varia
     uh = jnp.broadcast_to(jnp.asarray(0.0 if u_h is None else u_h, dt), (M,))
     batch = lin.theta.shape
     flat = jax.tree.map(lambda v: v.reshape((-1,) + v.shape[len(batch):]), lin)
-    th, om, ch = _hb_flat(params, flat, uh, jnp.asarray(f, dt), variant, int(n_harmonics), int(n_iter))
+    th, om, ch = _hb_flat(params, flat, uh, f.astype(dt), variant, int(n_harmonics), int(n_iter))
     shp = batch + f.shape
     return dict(theta=th.reshape(shp), omega=om.reshape(shp), change=ch.reshape(shp))
 

@@ -10,8 +10,9 @@ It writes:
 * ``static_limit.png``: the muscles' Z(f → 0) against the static k_c (and their difference);
 * ``attenuation.png``: small-signal attenuation over u_c0 × f (full, simplified);
 * ``stability.png`` / ``stability.npz``: spectral abscissa over the co-activation grid;
-* ``claim_search.png`` / ``claim_search.npz``: full / simplified attenuation ratio in the tremor
-  band over (eps0_se, u_gamma) at three co-contraction levels (where the paper's claim holds: < 1);
+* ``claim_search.png`` / ``.npz`` and ``claim_search_reflex.png`` / ``.npz``: full / simplified
+  attenuation ratio in the tremor band over (eps0_se, u_gamma) and (k_rfs, u_gamma) at three
+  co-contraction levels (where the paper's claim holds: < 1, unstable points marked);
 * ``summary.txt``: the findings in numbers.
 """
 
@@ -87,11 +88,12 @@ def run_study(params, out: Path, *, n_u=101, n_f=50, f_max=20.0, n_grid=21, n_cl
     st = I.stability_map(params, n_grid)
     write_npz(out / "stability.npz", **st)
     lines += _figure_stability(st, m, out, np)
-    progress(f"impedance: claim search {n_claim} x {n_claim} (eps0_se x u_gamma) x 3 levels ...")
-    cs = I.claim_search(params, n=n_claim)
-    write_npz(out / "claim_search.npz", **{k: np.asarray(v) for k, v in cs.items() if k not in ("fixed", "axes")},
-              axes=np.asarray(cs["axes"]))
-    lines += _figure_claim(cs, out, np)
+    for axes, name in ((("eps0_se", "u_gamma"), "claim_search"), (("k_rfs", "u_gamma"), "claim_search_reflex")):
+        progress(f"impedance: claim search {n_claim} x {n_claim} ({axes[0]} x {axes[1]}) x 3 levels ...")
+        cs = I.claim_search(params, axes=axes, n=n_claim)
+        write_npz(out / f"{name}.npz", **{k: np.asarray(v) for k, v in cs.items() if k not in ("fixed", "axes")},
+                  axes=np.asarray(cs["axes"]))
+        lines += _figure_claim(cs, out / f"{name}.png", np)
     lines.append(f"impedance study written to {out}/ in {time.time() - t0:.0f} s")
     (out / "summary.txt").write_text("\n".join(lines) + "\n")
     return lines
@@ -194,7 +196,7 @@ def _figure_stability(st, m, out, np):
             f"[{np.nanmin(ab):.3f}, {np.nanmax(ab):.3f}] 1/s"]
 
 
-def _figure_claim(cs, out, np):
+def _figure_claim(cs, path, np):
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
     from wristjax.io import save_figure  # noqa: PLC0415
@@ -221,5 +223,5 @@ def _figure_claim(cs, out, np):
         lines.append(f"  u_c0={cs['u_c0'][i]:.2f}: ratio in [{np.nanmin(r):.2f}, {np.nanmax(r):.2f}]; claim holds "
                      f"(stable, ratio < 1) at {int(held.sum())}/{held.size} points; unstable at {int(un.sum())}")
     fig.colorbar(im, ax=ax, label="|H_full| / |H_simplified| in the band")
-    save_figure(fig, out / "claim_search.png")
+    save_figure(fig, path)
     return lines
