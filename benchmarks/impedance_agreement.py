@@ -84,7 +84,9 @@ def main(argv=None):
     # amplitude sweep at 4 fixed points, all amplitudes in one call (paired points)
     us, fs = np.array([0.1, 0.1, 0.5, 0.9]), np.array([3.0, 8.0, 6.0, 12.0])
     AA = np.repeat(AMPLITUDES, len(us))
-    r = compare_with_simulation(p, np.tile(us, len(AMPLITUDES)), np.tile(fs, len(AMPLITUDES)), amplitude=AA, **kw)
+    parts = [compare_with_simulation(p, us, fs, amplitude=A, **kw) for A in AMPLITUDES]
+    r = {k: np.concatenate([np.atleast_1d(q[k]) if k != "amplitude" else np.full(len(us), q[k]) for q in parts])
+         for k in parts[0]}
     res["sweep"] = {k: np.asarray(v).tolist() for k, v in r.items()}
     lines += ["## Error vs amplitude (against the small-signal limit hb and the linearisation lin)", "",
               "| A [N·m] | u_c0 | f [Hz] | full hb % | full hb ° | full lin % | simplified hb % | simplified hb ° |"

@@ -319,8 +319,8 @@ def compare_with_simulation(params: Params, u_c0, frequencies, *, amplitude: flo
 
     Args:
         params: :class:`~wristjax.params.Params`; u_c0, frequencies: (P,) paired points
-            ([0, 1], [Hz]); amplitude: A [N·m], scalar or (P,) (one per point); variants; duration,
-            t_transient, dt [s]; save_every.
+            ([0, 1], [Hz]); amplitude: A [N·m]; variants; duration, t_transient, dt [s];
+            save_every.
 
     Returns:
         dict: ``u_c0``, ``frequency`` (P,) and per variant ``<v>_att_sim``, ``<v>_att_lin``,
@@ -338,19 +338,18 @@ def compare_with_simulation(params: Params, u_c0, frequencies, *, amplitude: flo
     kc = np.asarray(k_c_at(curve, jnp.asarray(u)))
     dtp = _dtype(params)
 
-    amp = np.broadcast_to(np.asarray(amplitude, float), u.shape)
+    kw = dict(amplitude=float(amplitude), duration=float(duration), t_transient=float(t_transient), dt=float(dt),
+              save_every=int(save_every))
 
     def sim(variant, a, b, f, k):
-        def one(a, b, ff, k, A):
-            return simulate_point(params, e_af=a, e_ae=b, amplitude=A, frequency=ff, k_c=k, variant=variant,
-                                  duration=duration, t_transient=t_transient, dt=dt, save_every=save_every)
-
-        m, ok, st = jax.jit(jax.vmap(one))(*(jnp.asarray(x, dtp) for x in (a, b, f, k, amp)))
+        run = jax.jit(jax.vmap(lambda a, b, f, k: simulate_point(params, e_af=a, e_ae=b, frequency=f, k_c=k,
+                                                                  variant=variant, **kw)))
+        m, ok, st = run(*(jnp.asarray(x, dtp) for x in (a, b, f, k)))
         return np.asarray(m.theta_amplitude), np.asarray(m.theta_phase), np.asarray(ok) & (np.asarray(st) == 0)
 
     z = np.zeros_like(u)
     ref_amp, _, ref_ok = sim("no_muscle", z, z, fr, z)
-    out = dict(u_c0=u, frequency=fr, amplitude=np.array(amp))
+    out = dict(u_c0=u, frequency=fr, amplitude=float(amplitude))
     idx = np.arange(len(u))
     for v in variants:
         amp, ph, ok = sim(v, ef, ee, fr, kc)
