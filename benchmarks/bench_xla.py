@@ -1,6 +1,6 @@
 """How close the map workload runs to the CPU's limit, and float32 against float64 (issue 7, items 5-6).
 
-1. **Flops.**  The equilibrium + stiffness map (``wristjax.equilibrium.equilibrium_map``)
+1. **Flops.**  The equilibrium + stiffness map (``wristjax.statics.equilibrium_map``)
    is lowered and compiled; XLA's ``cost_analysis()`` gives its flop count.  XLA's
    HloCostAnalysis counts the body of a ``while`` loop ONCE, whatever its trip count,
    and the map is mostly loops (root solvers with fixed iteration counts), so the
@@ -76,8 +76,8 @@ def hlo_flops(text: str) -> dict:
     """Flops and transcendentals of an optimised HLO module, with while-loop trip counts applied.
 
     Returns dict(flops, transcendentals, unknown_trip_loops) where flops counts elementwise
-    arithmetic (1 per element), ``dot`` (2·M·N·K from the operand shapes), ``reduce`` (1 per
-    input element); transcendentals (exp, log, pow, ...) are counted separately, as XLA does.
+    arithmetic (1 per element), ``dot`` (2·M·N·K from the operand shapes), ``reduce`` and
+    ``reduce-window`` (1 per input element); transcendentals (exp, log, pow, ...) are counted separately, as XLA does.
     """
     comps, entry = _parse_hlo(text)
     memo = {}
@@ -112,7 +112,7 @@ def hlo_flops(text: str) -> dict:
                             if c:
                                 k *= dl[int(c)]
                 f += 2.0 * n * k
-            elif op == "reduce":
+            elif op in ("reduce", "reduce-window"):  # (a tree reduction's first level is a reduce-window)
                 ops = re.findall(r"%([\w.\-]+)", rest)
                 if ops and ops[0] in shapes:
                     f += _elements(shapes[ops[0]])
@@ -207,13 +207,16 @@ def run(quick: bool = True) -> dict:
     import jax.numpy as jnp
 
     jax.config.update("jax_enable_x64", True)
+    from wristjax.backend import use_exact_cpu_fusions  # noqa: PLC0415
+
+    use_exact_cpu_fusions()  # before JAX starts its backend (wristjax.backend)
     import wristjax as wj
     from wristjax.model import channel_to_muscles, net_moment_static
     from wristjax.statics import release_equilibrium
 
     from wristjax.simulate import delay_steps
 
-    from wristjax.equilibrium import equilibrium_map
+    from wristjax.statics import equilibrium_map
 
     from ._shared import map_fn
     from ._timing import time_jax

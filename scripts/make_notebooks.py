@@ -26,6 +26,7 @@ jax.config.update("jax_enable_x64", True)   # the library never flips this itsel
 import numpy as np
 import matplotlib.pyplot as plt
 import wristjax as wj
+wj.use_exact_cpu_fusions()   # XLA CPU precision guard (wristjax.backend); before any computation
 
 QUICK = os.environ.get("WRISTJAX_NOTEBOOK_QUICK", "0") == "1"  # smoke-test sizes (tests/test_notebooks.py)
 params = wj.default_params()                                     # FCR, ECRL, ECRB (MODEL.md §8)
@@ -143,7 +144,7 @@ the zero-torque curve C0 (the co-activations that hold the wrist at θ = 0)? Why
 a *concave* function of the co-contraction level?"""),
     code(SETUP),
     code('''\
-from wristjax import equilibrium as weq
+from wristjax import statics as weq
 from wristjax import sensitivity as ws
 # quick mode (the default test run) swaps in the simplified model to keep compilation short
 VARIANT = "simplified" if QUICK else "full"

@@ -74,7 +74,7 @@ def test_reduced_variant_is_the_spring_k_c(p3, coact):
     f = np.array([0.0, 5.0])
     z = np.asarray(L.joint_impedance(lin, f)["Z"])
     jp = p3.joint
-    kp = float(jax.grad(lambda th: wj.joint.passive_moment(th, 0.0, jp))(0.0))
+    kp = float(jax.grad(lambda th: wj.physics.joint.passive_moment(th, 0.0, jp))(0.0))
     w = 2 * np.pi * f
     np.testing.assert_allclose(z, -float(jp.J) * w**2 + 1j * w * float(jp.b_p) + kp + kc[:, None], rtol=1e-9)
 

@@ -15,6 +15,11 @@ import os
 import sys
 from pathlib import Path
 
+import jax
+
+from .backend import use_exact_cpu_fusions
+from .progress import enable_console
+
 COMMANDS = ("run", "simulate", "sweep", "tremor", "fit", "impedance")
 
 
@@ -39,10 +44,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    use_exact_cpu_fusions()  # before JAX starts its backend (wristjax.backend)
     parser = build_parser()
     args = parser.parse_args(argv)
-    import jax  # noqa: PLC0415
-
     if not args.float32:
         jax.config.update("jax_enable_x64", True)
     cache = os.environ.get("WRISTJAX_CACHE_DIR", str(Path.home() / ".cache" / "wristjax" / "xla"))
@@ -50,6 +54,7 @@ def main(argv=None) -> int:
         # persistent XLA compilation cache: a second run skips most compilation
         jax.config.update("jax_compilation_cache_dir", cache)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    enable_console()
     try:
         return int(args.func(args) or 0)
     except ValueError as e:

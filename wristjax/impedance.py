@@ -30,8 +30,8 @@ import jax.numpy as jnp
 import numpy as np
 
 # --- the only names imported from the rest of the package (remap here after a re-layout) ---
-from .equilibrium import f0, k_c_at, zero_torque_curve
-from .joint import gravity_moment, passive_moment
+from .statics import f0, k_c_at, zero_torque_curve
+from .physics.joint import gravity_moment, passive_moment
 from .linear import characteristic_roots, describing_response, joint_impedance, linearise
 from .params import Params
 from .tremor import simulate_point

@@ -57,8 +57,8 @@ import jax.numpy as jnp
 import numpy as np
 
 # --- the only names imported from the rest of the package (remap here after a re-layout) ---
-from .equilibrium import solve_equilibrium
-from .joint import gravity_moment, passive_moment
+from .statics import solve_equilibrium
+from .physics.joint import gravity_moment, passive_moment
 from .model import channel_to_muscles, check_variant, muscle_steady_states, state_rates
 from .params import Params
 

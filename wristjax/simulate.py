@@ -18,20 +18,16 @@ Everything is a pure function of (params, inputs): it vmaps over both.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from functools import partial
-from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from .fes import spatial_recruitment, temporal_step
 from .inputs import Inputs
-from .joint import gravity_moment, passive_moment
 from .model import (
-    VARIANTS,
+    SIMULATE_VARIANTS,
     State,
     channel_to_muscles,
     check_variant,
@@ -39,56 +35,16 @@ from .model import (
     muscle_steady_states,
     state_rates,
 )
-from .muscle import spindle_strain
 from .params import Params, validate_params
-from .statics import release_equilibrium
+from .physics.fes import spatial_recruitment, temporal_step
+from .physics.muscle import spindle_strain
+from .reduced import simulate_reduced
+from .statics.release import release_equilibrium
+from .trajectory import DEFAULT_DT, Trajectory
 
 __all__ = ["Trajectory", "simulate", "initial_state", "DEFAULT_DT", "delay_steps"]
 
-DEFAULT_DT = 2e-4  # s; from the integrator study (README)
 _CONT = ("theta", "omega", "e_n", "a", "l_m", "l_if", "a_if")
-
-
-@dataclass(frozen=True)
-class Trajectory:
-    """Simulation output, sampled every ``save_every`` steps (T samples, t[0] = 0).
-
-    Shapes: (T,) for ``t`` [s], ``theta`` [rad], ``omega`` [rad/s], ``M_muscle``,
-    ``M_mtf``, ``M_mte``, ``M_p``, ``M_g``, ``M_e`` [N·m]; (T, M) per muscle for
-    ``e_n``, ``e_at``, ``e_a`` (FES excitation), ``e_m`` (total excitation), ``a``,
-    ``l_m`` (CE length / l0; rigid length for the simplified model), ``l_if``,
-    ``a_if``, ``eps_t`` (tendon strain), ``eps_if`` (raw sensory-region strain, negative while the
-    spindle is slack; the spindle reports max(eps_if, 0)), ``u_rf``
-    (reflex output before the delay), ``F`` [N], ``moment`` [N·m] (signed).
-    Batched simulations add leading batch axes.
-    """
-
-    t: Any
-    theta: Any
-    omega: Any
-    e_n: Any
-    e_at: Any
-    e_a: Any
-    e_m: Any
-    a: Any
-    l_m: Any
-    l_if: Any
-    a_if: Any
-    eps_t: Any
-    eps_if: Any
-    u_rf: Any
-    F: Any
-    moment: Any
-    M_muscle: Any
-    M_mtf: Any
-    M_mte: Any
-    M_p: Any
-    M_g: Any
-    M_e: Any
-
-
-Trajectory = jax.tree_util.register_dataclass(
-    Trajectory, data_fields=list(Trajectory.__dataclass_fields__), meta_fields=[])
 
 
 def delay_steps(params: Params, dt: float) -> np.ndarray:
@@ -185,7 +141,7 @@ def _rk4_step(params, inputs, variant, y, t, dt, e_pulse, u_rf_del):
     return y_new, u_avg
 
 
-def _observe(params, inputs, variant, st: State, t, e_pulse, u_rf_del):
+def _observe(params, inputs, variant, st: State, t, e_pulse, u_rf_del, extent):
     y = {n: getattr(st, n) for n in _CONT}
     u_h, e_dir, M_e = _muscle_inputs(params, inputs, t)
     e_a = e_dir + e_pulse
@@ -195,7 +151,7 @@ def _observe(params, inputs, variant, st: State, t, e_pulse, u_rf_del):
     return Trajectory(t=t, theta=st.theta, omega=st.omega, e_n=st.e_n, e_at=st.e_at, e_a=e_a, e_m=aux["e_m"],
                       a=st.a, l_m=l_m, l_if=st.l_if, a_if=st.a_if, eps_t=aux["eps_t"], eps_if=aux["eps_if"],
                       u_rf=aux["u_rf"], F=aux["F"], moment=aux["moment"], M_muscle=aux["M_muscle"], M_mtf=M_mtf,
-                      M_mte=M_mte, M_p=aux["M_p"], M_g=aux["M_g"], M_e=M_e)
+                      M_mte=M_mte, M_p=aux["M_p"], M_g=aux["M_g"], M_e=M_e, theta_extent=extent)
 
 
 def _validate_call(params, inputs, duration, dt, variant, save_every, max_frequency):
@@ -245,9 +201,8 @@ def simulate(params: Params, inputs: Inputs, *, duration: float, dt: float = DEF
     Returns:
         :class:`Trajectory`.  Under ``jax.vmap`` over params and/or inputs, batched.
     """
+    check_variant(variant, SIMULATE_VARIANTS)
     if variant == "reduced":
-        from .reduced import simulate_reduced  # noqa: PLC0415
-
         return simulate_reduced(params, inputs, reduced_stiffness, duration=duration, dt=dt, theta0=theta0,
                                 save_every=save_every)
     _validate_call(params, inputs, duration, dt, variant, save_every, max_frequency)
@@ -278,7 +233,7 @@ def _simulate(params, inputs, theta0, n_save, save_every, dt, variant, n_buf, n_
     mp = params.muscles
 
     def one_step(carry, k):
-        st, buf, _ = carry
+        st, buf, _, ext = carry
         t = k * dt
         u_del = buf[jnp.mod(k - nd, n_buf), cols]
         if inputs.pulses is not None:
@@ -297,17 +252,19 @@ def _simulate(params, inputs, theta0, n_save, save_every, dt, variant, n_buf, n_
         y_new, u_avg = _rk4_step(params, inputs, variant, y, t, dt, e_pulse, u_del)
         buf = buf.at[jnp.mod(k, n_buf)].set(u_avg)
         st_new = State(**y_new, e_at=e_at_new, phase=phase_new)
-        return (st_new, buf, e_pulse), None
+        ext = jnp.stack([jnp.minimum(ext[0], st_new.theta), jnp.maximum(ext[1], st_new.theta)])
+        return (st_new, buf, e_pulse, ext), None
 
     def save_block(carry, i):
         k0 = i * save_every
         carry, _ = lax.scan(one_step, carry, k0 + jnp.arange(save_every))
-        st, buf, e_pulse = carry
+        st, buf, e_pulse, ext = carry
         k = k0 + save_every
         u_del = buf[jnp.mod(k - nd, n_buf), cols]
-        return carry, _observe(params, inputs, variant, st, k * dt, e_pulse, u_del)
+        return carry, _observe(params, inputs, variant, st, k * dt, e_pulse, u_del, ext)
 
     e0 = jnp.zeros((M,), dtype)
-    obs0 = _observe(params, inputs, variant, st0, jnp.zeros((), dtype), e0, u_rf0)
-    _, obs = lax.scan(save_block, (st0, buf0, e0), jnp.arange(n_save))
+    ext0 = jnp.stack([st0.theta, st0.theta])
+    obs0 = _observe(params, inputs, variant, st0, jnp.zeros((), dtype), e0, u_rf0, ext0)
+    _, obs = lax.scan(save_block, (st0, buf0, e0, ext0), jnp.arange(n_save))
     return jax.tree.map(lambda a, b: jnp.concatenate([a[None], b], 0), obs0, obs)
