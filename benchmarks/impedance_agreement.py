@@ -24,6 +24,10 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+from wristjax.backend import use_exact_cpu_fusions  # noqa: E402
+
+use_exact_cpu_fusions()  # before JAX starts its backend (wristjax.backend)
+
 import numpy as np  # noqa: E402
 
 import wristjax as wj  # noqa: E402
