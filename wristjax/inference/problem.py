@@ -92,6 +92,9 @@ def parse_free(free: Sequence[str], params0: Params, n_recordings: int, *, drive
                bounds: dict | None = None, start: dict | None = None) -> list[FreeParam]:
     """Resolve free parameter names (module docstring) into :class:`FreeParam` entries.
 
+    (Long because each kind of name (joint field, per-muscle scale or value, drive, per-recording
+    drive) has its own few validation lines; they read best in one place.)
+
     Args:
         free: names, e.g. ``["J", "F0", "k_rfs[FCR]", "tremor_amplitude", "bias@*"]``.
         params0: the starting parameter set.

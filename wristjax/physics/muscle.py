@@ -219,7 +219,9 @@ def steady_state(theta, e_a, u_h, mp, variant: str = "full", guess=None):
     Fibre (and intrafusal) lengths in force balance at zero velocity, a = e_m,
     natural excitation at its static value e_n = u_h + u_rf with the static reflex
     u_rf = k_rfs ε_if (MODEL.md §6).  A slack muscle (a = 0, slack tendon) takes the
-    length at which its tendon just becomes taut (MODEL.md §8).
+    length at which its tendon just becomes taut (MODEL.md §8).  (About 60 lines of body, one
+    straight chain: bracket, solve, slack re-anchoring, rest state; split, the pieces would pass a
+    dozen intermediate arrays between them.)
 
     Args:
         theta: wrist angle [rad]; e_a: FES excitation of this muscle; u_h: descending
