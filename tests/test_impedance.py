@@ -107,6 +107,7 @@ def test_vmapped_map_equals_single_points(p3, coact, lin_full):
     np.testing.assert_allclose(np.asarray(L.frequency_response(one, f)["theta"]), np.asarray(H[2]), rtol=1e-10)
 
 
+@pytest.mark.slow  # ~45 s of simulations: in the slow set so the default run stays under 8 minutes
 def test_agreement_with_simulation_few_points(p3, curve):
     """Attenuation and phase vs the simulated steady-state harmonic (existing tremor metrics)."""
     r = I.compare_with_simulation(p3, [0.3, 0.8], [5.0, 10.0], amplitude=0.001, duration=2.0, t_transient=1.0,

@@ -65,7 +65,10 @@ def _execute(name, quick: bool, timeout: int):
     return nb
 
 
-@pytest.mark.parametrize("name", NAMES)
+# The default run executes the model tour only (≈ 15 s); the other quick executions (≈ 100 s together)
+# are in the slow set, so the default run stays under 8 minutes on 2 cores.  The committed notebooks are
+# checked against their generator in the default run (test_notebooks_in_sync_and_stripped).
+@pytest.mark.parametrize("name", [n if n.startswith("01") else pytest.param(n, marks=pytest.mark.slow) for n in NAMES])
 def test_notebook_executes_quick(name):
     nb = _execute(name, quick=True, timeout=900)
     figs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
