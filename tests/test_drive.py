@@ -184,9 +184,11 @@ def test_welch_dominant_frequency_is_the_consistent_peak_estimate(realisations):
     rms_plain = np.sqrt(np.mean((plain - D.f0) ** 2))
     rms_welch = np.sqrt(np.mean((welch - D.f0) ** 2))
     assert rms_welch < 0.7 * rms_plain, (rms_welch, rms_plain)
-    # one segment = the plain estimate
+    # one segment = the plain estimate, up to the window: frame_spectra's strictly positive Hann
+    # (N + 2 points, ends dropped, plain mean) against the plain form's Hann with zero ends
+    # (weighted mean): 1e-5 Hz is 0.5 % of the padded bin width 1 / (60 s · 8)
     one = dominant_frequency(x[0], sampling_rate=1 / DT, f_min=3.0, f_max=8.0, pad=8, segment=60.0)
-    assert float(one) == pytest.approx(plain[0], abs=1e-12)
+    assert float(one) == pytest.approx(plain[0], abs=1e-5)
 
 
 def test_welch_dominant_frequency_jit_t_start_and_errors():

@@ -151,3 +151,17 @@ def test_narrow_band_random_tremor_gives_its_resonance():
     assert e.fit_f0_hz == pytest.approx(5.5, abs=0.1) and e.fit_half_width_hz == pytest.approx(0.3, rel=0.3)
     assert e.peak_frequency_hz == pytest.approx(5.5, abs=0.25)
     assert e.rms_rad_s == pytest.approx(0.03, rel=0.15)
+
+
+def test_frame_spectra_zero_padding_samples_the_same_spectrum():
+    """n_fft = 4 W interpolates the frames' spectrum: every 4th padded bin is the unpadded bin, and
+    the PSD integrates to the same windowed variance (Parseval), so padding changes no level."""
+    rng = np.random.default_rng(3)
+    x = rng.standard_normal(1000)
+    _, f, P = frame_spectra(x, 100.0, 2.0, 1.0)
+    _, fp, Pp = frame_spectra(x, 100.0, 2.0, 1.0, n_fft=800)
+    np.testing.assert_allclose(fp[::4], f, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(Pp[:, ::4], P, rtol=1e-10)
+    np.testing.assert_allclose(Pp.sum(axis=1) * (fp[1] - fp[0]), P.sum(axis=1) * (f[1] - f[0]), rtol=1e-10)
+    with pytest.raises(ValueError, match="n_fft"):
+        frame_spectra(x, 100.0, 2.0, 1.0, n_fft=100)

@@ -146,23 +146,18 @@ def dominant_frequency(x, t=None, *, sampling_rate=None, t_start=0.0, f_min=1.0,
         t = jnp.arange(T, dtype=x.dtype) / sampling_rate
     t = jnp.asarray(t, x.dtype)
     dt = t[1] - t[0]
-    if segment is None:  # one frame: the Hann window over [t_start, t_end]
+    if segment is None:  # one frame: the Hann window over [t_start, t_end] (t_start may be traced)
         span = jnp.maximum(t[-1] - t_start, dt)
         u = jnp.clip((t - t_start) / span, 0.0, 1.0)
-        w = jnp.where(t >= t_start, 0.5 - 0.5 * jnp.cos(2 * jnp.pi * u), 0.0)[None]
-        xf, valid = x[None], jnp.ones((1,), bool)
-    else:  # Welch frames of L samples every L // 2
-        hop = max(L // 2, 1)
-        idx = np.arange(1 + (T - L) // hop)[:, None] * hop + np.arange(L)[None, :]
-        xf, w = x[idx], jnp.asarray(np.hanning(L), x.dtype)[None]
-        valid = t[idx[:, 0]] >= t_start - 1e-9 * dt
-    m = jnp.sum(w * xf, axis=1, keepdims=True) / jnp.sum(w, axis=1, keepdims=True)
-    X = jnp.fft.rfft(w * (xf - m), n=n_fft, axis=1)
-    if segment is None:
-        mag = jnp.abs(X[0]) + jnp.finfo(x.dtype).tiny
-    else:  # root of the mean power of the segments
-        power = jnp.sum(jnp.where(valid[:, None], jnp.abs(X) ** 2, 0.0), axis=0) / jnp.sum(valid)
-        mag = jnp.sqrt(power) + jnp.finfo(x.dtype).tiny
+        w = jnp.where(t >= t_start, 0.5 - 0.5 * jnp.cos(2 * jnp.pi * u), 0.0)
+        m = jnp.sum(w * x) / jnp.sum(w)
+        mag = jnp.abs(jnp.fft.rfft(w * (x - m), n=n_fft)) + jnp.finfo(x.dtype).tiny
+        valid = jnp.ones((1,), bool)
+    else:  # Welch: the frames of frame_spectra (L samples every L // 2), those from t_start on
+        t_frame, _, P = frame_spectra(x, 1.0, float(L), float(max(L // 2, 1)), n_fft=n_fft)
+        valid = t[0] + jnp.asarray(t_frame, x.dtype) * dt >= t_start - 1e-9 * dt
+        power = jnp.sum(jnp.where(valid[:, None], P, 0.0), axis=0) / jnp.sum(valid)
+        mag = jnp.sqrt(power) + jnp.finfo(x.dtype).tiny  # root of the mean power of the frames
     freqs = jnp.arange(mag.shape[0], dtype=x.dtype) / (n_fft * dt)
     band = (freqs >= f_min) & (freqs <= f_max)
     k = jnp.argmax(jnp.where(band, mag, -jnp.inf))
@@ -244,19 +239,24 @@ def bandpass(x, sampling_rate: float, low: float | None = None, high: float | No
     return out
 
 
-def frame_spectra(x, fs: float, window: float, hop: float):
+def frame_spectra(x, fs: float, window: float, hop: float, *, n_fft: int | None = None):
     """One-sided PSD of Hann-windowed frames (the periodograms of Welch's method).
+
+    The one framing of the library: :func:`welch_psd`, the episode detector and the Welch
+    form of :func:`dominant_frequency` all take their frames from here.
 
     Args:
         x: samples (..., N) (NumPy or JAX array; unit U).
         fs: sampling rate [Hz].
         window: frame length [s] (static; rounded to whole samples W).
         hop: frame step [s] (static; rounded to whole samples H).
+        n_fft: FFT length ≥ W (static; zero-padding interpolates the spectrum, it does not
+            sharpen it); None = W.
 
     Returns:
         (t_frame, f, P): frame start offsets [s] (F,) from the first sample, bin
-        frequencies [Hz] (W//2 + 1,), PSD [U²/Hz] (..., F, W//2 + 1), mean removed per frame,
-        normalised so that Σ P df is the frame's (windowed) variance.
+        frequencies [Hz] (n_fft//2 + 1,), PSD [U²/Hz] (..., F, n_fft//2 + 1), mean removed
+        per frame, normalised so that Σ P df is the frame's (windowed) variance.
     """
     xp = _xp(x)
     n = x.shape[-1]
@@ -264,18 +264,21 @@ def frame_spectra(x, fs: float, window: float, hop: float):
     if W < 4 or H < 1 or W > n:
         raise ValueError(f"window = {window} s and hop = {hop} s need 4 <= window*fs <= N = {n} samples and "
                          f"hop*fs >= 1")
+    N = W if n_fft is None else int(n_fft)
+    if N < W:
+        raise ValueError(f"n_fft = {n_fft} must be >= the frame length {W} samples")
     nf = 1 + (n - W) // H
     idx = np.arange(nf)[:, None] * H + np.arange(W)[None, :]
     fr = x[..., idx]
     fr = fr - fr.mean(axis=-1, keepdims=True)
     w = np.hanning(W + 2)[1:-1]  # strictly positive Hann
-    X = xp.fft.rfft(fr * xp.asarray(w), axis=-1)
-    scale = np.full(W // 2 + 1, 2.0 / (fs * np.sum(w**2)))
+    X = xp.fft.rfft(fr * xp.asarray(w, dtype=fr.dtype), n=N, axis=-1)
+    scale = np.full(N // 2 + 1, 2.0 / (fs * np.sum(w**2)))
     scale[0] /= 2
-    if W % 2 == 0:
+    if N % 2 == 0:
         scale[-1] /= 2
-    P = (X.real**2 + X.imag**2) * xp.asarray(scale)
-    return np.arange(nf) * H / fs, np.fft.rfftfreq(W, 1.0 / fs), P
+    P = (X.real**2 + X.imag**2) * xp.asarray(scale, dtype=fr.dtype)
+    return np.arange(nf) * H / fs, np.fft.rfftfreq(N, 1.0 / fs), P
 
 
 def welch_psd(x, fs: float, segment: float, overlap: float = 0.5):
