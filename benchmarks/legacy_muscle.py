@@ -113,7 +113,8 @@ def steady_state(theta, e_a, u_h, mp, variant: str = "full", guess=None):  # gue
         l_m, mp.pe_sh, mp.pe_xm)
     l_if = (l_m - mp.phi_if * (1.0 + eps_if)) / (1.0 - mp.phi_if)
     return dict(l_m=l_m, l_if=l_if, a=a, a_if=a_if, e_n=u_h + u_rf, eps_if=eps_if, u_rf=u_rf, eps_t=eps_t,
-                F_norm=F_norm, F=mp.F0 * F_norm, r=r, moment=mp.F0 * F_norm * r, residual=residual)
+                F_norm=F_norm, F=mp.F0 * F_norm, r=r, moment=mp.F0 * F_norm * r, residual=residual,
+                x_warm=l_if)  # the solve coordinate the warm starts read (taut-spindle length here)
 
 
 @contextlib.contextmanager

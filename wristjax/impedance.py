@@ -34,7 +34,7 @@ from .statics import f0, k_c_at, zero_torque_curve
 from .physics.joint import gravity_moment, passive_moment
 from .linear import characteristic_roots, describing_response, joint_impedance, linearise
 from .params import Params
-from .tremor import simulate_point
+from .tremor.points import batched_points
 
 __all__ = ["ImpedanceMap", "impedance_at", "compare_with_simulation", "impedance_map", "damping_along_c0",
            "stability_map", "band_mask",
@@ -312,7 +312,7 @@ def compare_with_simulation(params: Params, u_c0, frequencies, *, amplitude: flo
                             dt: float = 2e-4, save_every: int = 5, curve=None) -> dict:
     """Small-signal attenuation and phase vs simulated steady-state harmonics at (u_c0, f) points.
 
-    Each point is simulated with :func:`wristjax.tremor.simulate_point` (constant co-activation
+    Each point is simulated with the cached batch of :func:`wristjax.tremor.points.batched_points` (constant co-activation
     f0(u_c0), M_e = A sin(2πft), metrics from :func:`wristjax.tremor.tremor_metrics`, i.e. the
     harmonic fit at f after ``t_transient``), as is the no-muscle reference at the same f; all
     points of a variant are one vmapped call.
@@ -338,13 +338,9 @@ def compare_with_simulation(params: Params, u_c0, frequencies, *, amplitude: flo
     kc = np.asarray(k_c_at(curve, jnp.asarray(u)))
     dtp = _dtype(params)
 
-    kw = dict(amplitude=float(amplitude), duration=float(duration), t_transient=float(t_transient), dt=float(dt),
-              save_every=int(save_every))
-
-    def sim(variant, a, b, f, k):
-        run = jax.jit(jax.vmap(lambda a, b, f, k: simulate_point(params, e_af=a, e_ae=b, frequency=f, k_c=k,
-                                                                  variant=variant, **kw)))
-        m, ok, st = run(*(jnp.asarray(x, dtp) for x in (a, b, f, k)))
+    def sim(variant, a, b, f, k):  # one cached compiled batch per variant (tremor.batched_points)
+        m, ok, st = batched_points(params, variant, a, b, np.full_like(f, float(amplitude)), f, k, float(t_transient),
+                                   duration=float(duration), dt=float(dt), save_every=int(save_every))
         return np.asarray(m.theta_amplitude), np.asarray(m.theta_phase), np.asarray(ok) & (np.asarray(st) == 0)
 
     z = np.zeros_like(u)
