@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import importlib.metadata
 import os
 import sys
 from pathlib import Path
@@ -19,27 +18,22 @@ from pathlib import Path
 import jax
 
 from .backend import use_exact_cpu_fusions
+from .commands._common import PRE, add_shared_options, merge_shared
 from .progress import enable_console
+from .provenance import version
 
-COMMANDS = ("run", "simulate", "sweep", "tremor", "fit", "impedance")
-
-
-def _version() -> str:
-    try:
-        return importlib.metadata.version("wristjax")
-    except importlib.metadata.PackageNotFoundError:  # running from a source tree that is not installed
-        return "unknown (not installed)"
+COMMANDS = ("run", "simulate", "sweep", "tremor", "fit", "impedance", "params")
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="wristjax",
         description="Differentiable JAX simulator of the FES-driven wrist (Bó et al. co-contraction model). "
-        "All quantities in SI units (rad, s, N, m, N·m).",
+        "All quantities in SI units (rad, s, N, m, N·m).  The shared options (--params, --muscles, --set, "
+        "--float32, --out) are accepted before or after the command.",
     )
-    parser.add_argument("--float32", action="store_true",
-                        help="compute in float32 instead of the default float64 (faster, less accurate)")
-    parser.add_argument("--version", action="version", version=f"wristjax {_version()}")
+    add_shared_options(parser, dest_prefix=PRE)
+    parser.add_argument("--version", action="version", version=f"wristjax {version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMANDS:
         try:
@@ -53,10 +47,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """Run the CLI on ``argv`` (default ``sys.argv[1:]``); returns the exit code (0 ok, 1 a failed fit,
+    2 bad input or a meaningless result, 130 interrupted).  argparse's own errors exit with 2."""
     use_exact_cpu_fusions()  # before JAX starts its backend (wristjax.backend)
+    argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
-    if not args.float32:
+    args.command_line = ["wristjax", *argv]
+    try:
+        merge_shared(args)
+    except ValueError as e:
+        print(f"wristjax {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    if not args.float32:  # (x64 is off by default in a fresh process; in-process callers keep theirs)
         jax.config.update("jax_enable_x64", True)
     cache = os.environ.get("WRISTJAX_CACHE_DIR", str(Path.home() / ".cache" / "wristjax" / "xla"))
     if cache and cache.lower() != "off":

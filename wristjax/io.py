@@ -14,7 +14,14 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["atomic_path", "write_npz", "write_csv", "write_json", "save_figure", "trajectory_arrays", "read_toml"]
+__all__ = ["atomic_path", "write_npz", "write_csv", "write_json", "save_figure", "trajectory_arrays", "read_toml",
+           "TRAJECTORY_CSV_UNITS"]
+
+#: the units line of every trajectory CSV (the :func:`trajectory_arrays` columns; l_m, l_if are not metres)
+TRAJECTORY_CSV_UNITS = (
+    "units: t s, theta rad, omega rad/s, F_* N, moment_* and M_* N·m; l_m_* (fibre) and l_if_* (intrafusal "
+    "fibre) in units of the muscle's optimal fibre length l0 (dimensionless, not metres); eps_* strains, "
+    "excitations and activations dimensionless")
 
 
 @contextlib.contextmanager

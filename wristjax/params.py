@@ -22,11 +22,8 @@ by :func:`parameter_table_markdown`).
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
-import tomllib
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Sequence
 
 import jax
@@ -221,7 +218,6 @@ PARAMETER_TABLE: list[dict[str, Any]] = [
 MUSCLE_FIELDS: tuple[str, ...] = tuple(r["name"] for r in PARAMETER_TABLE if r["group"] == "muscle")
 JOINT_FIELDS: tuple[str, ...] = tuple(r["name"] for r in PARAMETER_TABLE if r["group"] == "joint")
 UNITS: dict[str, str] = {r["name"]: r["unit"] for r in PARAMETER_TABLE}
-_ROW = {r["name"]: r for r in PARAMETER_TABLE}
 
 #: fields of earlier parameter files that are read and ignored (why), so old files stay loadable
 RETIRED_FIELDS = {"k_ea_fall": "the gain of eq. (11) between pulses multiplies u_a = 0: it never had an effect"}
@@ -343,13 +339,22 @@ class Params:
         for k, v in changes.items():
             if k in MUSCLE_FIELDS:
                 ref = getattr(self.muscles, k)
-                mus[k] = jnp.broadcast_to(jnp.asarray(v, dtype=jnp.result_type(ref)), jnp.shape(ref))
+                v = jnp.asarray(v, dtype=jnp.result_type(ref))
+                if not _broadcasts(jnp.shape(v), jnp.shape(ref)):
+                    raise ValueError(self._shape_message(k, jnp.shape(v), jnp.shape(ref)))
+                mus[k] = jnp.broadcast_to(v, jnp.shape(ref))
             elif k in JOINT_FIELDS:
                 ref = getattr(self.joint, k)
                 jnt[k] = jnp.asarray(v, dtype=jnp.result_type(ref))
             else:
                 raise ValueError(f"unknown parameter name {k!r}; known: {MUSCLE_FIELDS + JOINT_FIELDS}")
         return Params(dataclasses.replace(self.muscles, **mus), dataclasses.replace(self.joint, **jnt))
+
+    def _shape_message(self, k, got, want) -> str:
+        per = "one list of 6 coefficients per muscle" if k == "lmt_coef" else "one value per muscle"
+        n = got[0] if got else 1
+        return (f"{k}: got {n} value{'s' if n != 1 else ''} (shape {tuple(got)}) for the {self.n_muscles} muscles "
+                f"{', '.join(self.names)}; give one number for every muscle or {per} (shape {tuple(want)})")
 
     def muscle_index(self, name: str) -> int:
         try:
@@ -359,6 +364,13 @@ class Params:
 
 
 Params = _dataclass_pytree(Params)
+
+
+def _broadcasts(got: tuple, want: tuple) -> bool:
+    """Whether an array of shape ``got`` broadcasts to ``want`` (numpy rules)."""
+    if len(got) > len(want):
+        return False
+    return all(g in (1, w) for g, w in zip(reversed(got), reversed(want), strict=False))
 
 
 def _float_dtype():
@@ -461,130 +473,6 @@ def _check_values(label, name, x):
         raise ValueError(f"{label} must be > 0, got {x}")
 
 
-# --------------------------------------------------------------------------------------
-# Save / load (TOML, human-editable)
-# --------------------------------------------------------------------------------------
-def _fmt(v) -> str:
-    if isinstance(v, np.ndarray) and v.ndim == 0:
-        v = v.item()
-    if isinstance(v, (list, tuple, np.ndarray)):
-        return "[" + ", ".join(_fmt(u) for u in np.asarray(v).tolist()) + "]"
-    if isinstance(v, str):
-        return json.dumps(v)
-    return repr(float(v))
-
-
-def save_params(params: Params, path) -> None:
-    """Write a parameter set to a human-editable TOML file (atomically).
-
-    Layout: a ``[meta]`` table with the muscle list, ``[joint]`` with the joint scalars,
-    one ``[muscles.NAME]`` table per muscle; each value is followed by a comment giving
-    its unit and confidence label.  Round-trips exactly through :func:`load_params`.
-
-    Args:
-        params: an unbatched :class:`Params`.
-        path: destination file (``.toml``).
-    """
-    p = Path(path)
-    mp, jp = params.muscles, params.joint
-    lines = [
-        "# wristjax parameter file (SI units; curve shapes in Winters normalised units).",
-        "# Symbols follow Bó et al. and ../shared/MODEL.md §8; comments give unit and confidence.",
-        "",
-        "[meta]",
-        "format = \"wristjax-params-1\"",
-        f"muscles = {_fmt(list(mp.names))}",
-        "",
-        "[joint]",
-    ]
-    for k in JOINT_FIELDS:
-        lines.append(f"{k} = {_fmt(np.asarray(getattr(jp, k)))}  # {_ROW[k]['unit']}, {_ROW[k]['confidence']}")
-    for i, name in enumerate(mp.names):
-        lines += ["", f"[muscles.{name}]",
-                  f"role = \"{mp.roles[i]}\"  # flexor -> FES channel 0 (e_af), extensor -> channel 1 (e_ae)",
-                  f"channel = {mp.channels[i]}"]
-        for k in MUSCLE_FIELDS:
-            v = np.asarray(getattr(mp, k))
-            if v.ndim != (2 if k == "lmt_coef" else 1):
-                raise ValueError(f"save_params expects an unbatched Params; field {k} has shape {v.shape}")
-            lines.append(f"{k} = {_fmt(v[i])}  # {_ROW[k]['unit']}, {_ROW[k]['confidence']}")
-    tmp = p.with_name(p.name + ".tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    tmp.replace(p)
-
-
-def load_params(path, dtype=None) -> Params:
-    """Read a parameter file written by :func:`save_params` (or edited by hand).
-
-    Every field of :data:`PARAMETER_TABLE` must be present; unknown fields are errors.
-
-    Raises:
-        ValueError: naming the missing, unknown or malformed field (and the file).
-    """
-    p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"{p}: not a valid TOML parameter file: {e}") from None
-    dtype = dtype or _float_dtype()
-    for sect in ("meta", "joint", "muscles"):
-        if sect not in data or not isinstance(data[sect], dict):
-            raise ValueError(f"{p}: missing table [{sect}]")
-    names = data["meta"].get("muscles")
-    if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
-        raise ValueError(f"{p}: [meta] muscles must be a non-empty list of muscle names")
-    jv = {}
-    for k in JOINT_FIELDS:
-        if k not in data["joint"]:
-            raise ValueError(f"{p}: missing field joint.{k} ({_ROW[k]['meaning']}, {_ROW[k]['unit']})")
-        jv[k] = _as_float(p, f"joint.{k}", data["joint"][k])
-    extra = set(data["joint"]) - set(JOINT_FIELDS)
-    if extra:
-        raise ValueError(f"{p}: unknown field(s) in [joint]: {sorted(extra)}")
-    mv = {k: [] for k in MUSCLE_FIELDS}
-    roles, channels = [], []
-    for n in names:
-        tab = data["muscles"].get(n)
-        if not isinstance(tab, dict):
-            raise ValueError(f"{p}: missing table [muscles.{n}]")
-        role = tab.get("role")
-        if role not in ("flexor", "extensor"):
-            raise ValueError(f"{p}: muscles.{n}.role must be \"flexor\" or \"extensor\", got {role!r}")
-        ch = tab.get("channel", FLEXOR_CHANNEL if role == "flexor" else EXTENSOR_CHANNEL)
-        if ch not in (0, 1):
-            raise ValueError(f"{p}: muscles.{n}.channel must be 0 or 1, got {ch!r}")
-        roles.append(role)
-        channels.append(int(ch))
-        for k in MUSCLE_FIELDS:
-            if k not in tab:
-                raise ValueError(f"{p}: missing field muscles.{n}.{k} ({_ROW[k]['meaning']}, {_ROW[k]['unit']})")
-            if k == "lmt_coef":
-                v = tab[k]
-                if not isinstance(v, list) or len(v) != 6:
-                    raise ValueError(f"{p}: muscles.{n}.lmt_coef must be a list of 6 numbers")
-                mv[k].append([_as_float(p, f"muscles.{n}.lmt_coef", u) for u in v])
-            else:
-                mv[k].append(_as_float(p, f"muscles.{n}.{k}", tab[k]))
-        extra = set(tab) - set(MUSCLE_FIELDS) - {"role", "channel"} - set(RETIRED_FIELDS)
-        if extra:
-            raise ValueError(f"{p}: unknown field(s) in [muscles.{n}]: {sorted(extra)}")
-    mp = MuscleParams(**{k: jnp.asarray(np.array(v, dtype=np.float64), dtype=dtype) for k, v in mv.items()},
-                      names=tuple(names), channels=tuple(channels), roles=tuple(roles))
-    jp = JointParams(**{k: jnp.asarray(v, dtype=dtype) for k, v in jv.items()})
-    params = Params(mp, jp)
-    try:
-        validate_params(params)
-    except ValueError as e:
-        raise ValueError(f"{p}: {e}") from None
-    return params
-
-
-def _as_float(p, label, v) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ValueError(f"{p}: field {label} must be a number, got {v!r}")
-    return float(v)
-
-
 def parameter_table_markdown(muscles: Sequence[str] = ("FCR", "ECRL", "ECRB", "ECU", "FCU")) -> str:
     """The parameter table (symbol, default, unit, confidence, source) as Markdown."""
     out = ["| symbol | default | unit | confidence | source | meaning |", "|---|---|---|---|---|---|"]
@@ -598,3 +486,7 @@ def parameter_table_markdown(muscles: Sequence[str] = ("FCR", "ECRL", "ECRB", "E
             val = f"{r['default']:g}"
         out.append(f"| `{r['name']}` | {val} | {r['unit']} | {r['confidence']} | {r['source']} | {r['meaning']} |")
     return "\n".join(out)
+
+
+# File reading/writing lives in params_io, which builds on this module: imported last (a real cycle).
+from .params_io import load_params, save_params  # noqa: E402

@@ -9,7 +9,6 @@ warnings), ``fit.json``, ``residuals.npz`` and the figures ``fit_rate.png``
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import jax
@@ -20,7 +19,11 @@ import wristjax as wj
 from ..inference import fit, save_fit
 from ..io import save_figure
 from ..trajectory import DEFAULT_DT
-from ._common import add_params_options, load_params_from_args, progress
+from ..handles import split_handle
+from ..params import JOINT_FIELDS, MUSCLE_FIELDS
+from ..params_io import save_params
+from ._common import add_shared_options, check_int, check_positive, load_params_from_args, progress, start_output
+from ._truth import read_truth, truth_values
 
 
 def register(sub) -> None:
@@ -35,8 +38,7 @@ def register(sub) -> None:
     )
     p.add_argument("recordings", nargs="+", type=Path, help="recording file(s), .csv or .npz")
     p.add_argument("--free", required=True, help="comma-separated free parameter names, e.g. J,b_p,F0,bias")
-    add_params_options(p)
-    p.add_argument("--out", type=Path, default=Path("results/fit"), help="output folder (default: %(default)s)")
+    add_shared_options(p, "results/fit", "output folder; --params/--set give the starting parameters")
     p.add_argument("--variant", default="full", choices=["full", "simplified", "no_muscle"],
                    help="model variant (default: %(default)s)")
     p.add_argument("--method", default="adam", choices=["adam", "lbfgs", "lm"],
@@ -61,7 +63,8 @@ def register(sub) -> None:
     p.add_argument("--sigma-angle", type=float, default=0.005,
                    help="angle noise scale [rad] weighting its residuals (default: %(default)s)")
     p.add_argument("--truth", type=Path, default=None,
-                   help="optional JSON {name: true value} to add a 'true' column to the report")
+                   help="optional truth for a 'true' column in the report: a JSON {name: true value}, or the "
+                        "layout of tests/data/truth.json (params file + per-recording drive)")
     p.set_defaults(func=run)
 
 
@@ -72,6 +75,8 @@ def run(args: argparse.Namespace) -> int:
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
 
+    _check_args(args)
+    truth = read_truth(args.truth) if args.truth is not None else None
     params = load_params_from_args(args)
     recs = [wj.load_recording(r) for r in args.recordings]
     drive0 = {}
@@ -79,14 +84,6 @@ def run(args: argparse.Namespace) -> int:
         drive0["tremor_amplitude"] = args.tremor_amplitude
     if args.tremor_frequency is not None:
         drive0["tremor_frequency"] = args.tremor_frequency
-    truth = None
-    if args.truth is not None:
-        try:
-            truth = json.loads(Path(args.truth).read_text())
-        except (OSError, json.JSONDecodeError) as e:
-            raise ValueError(f"--truth {args.truth}: cannot read a JSON object: {e}") from None
-        if not isinstance(truth, dict):
-            raise ValueError(f"--truth {args.truth}: expected a JSON object name -> value")
 
     progress(f"fitting {len(recs)} recording(s) ({', '.join(r.label for r in recs)}), free: {args.free}; "
              f"variant {args.variant}, method {args.method} (the first step compiles)")
@@ -94,8 +91,11 @@ def run(args: argparse.Namespace) -> int:
               method=args.method, n_steps=args.n_steps, learning_rate=args.lr, n_restarts=args.restarts,
               key=jax.random.PRNGKey(args.seed), sigma_rate=args.sigma_rate, sigma_angle=args.sigma_angle,
               max_step=args.max_step, se_tol=args.se_tol, progress=progress)
-    out = Path(args.out)
+    out = start_output(args, args.out, params)
+    truth = truth_values(truth, res.names, params, args.recordings) if truth is not None else None
     paths = save_fit(res, out, truth=truth)
+    fitted = [n for n in res.names if split_handle(n)[0] in MUSCLE_FIELDS + JOINT_FIELDS]
+    save_params(res.params, out / "params.toml", fitted=fitted)  # fitted values labelled FITTED, not EXACT
     # figures
     n = len(recs)
     fig, axes = plt.subplots(n, 1, figsize=(9, 2.8 * n), squeeze=False)
@@ -120,3 +120,18 @@ def run(args: argparse.Namespace) -> int:
     progress(f"final loss {res.loss:.6g}; wrote {', '.join(sorted(p.name for p in paths.values()))}, "
              f"fit_rate.png, loss_history.png to {out}/")
     return 0 if res.status != "diverged" else 1
+
+
+def _check_args(args) -> None:
+    """Every flag in range before any work (one line naming the flag and its unit)."""
+    check_positive("--dt", args.dt, "s", allow_none=False)
+    check_positive("--tremor-frequency", args.tremor_frequency, "Hz")
+    check_positive("--tremor-amplitude", args.tremor_amplitude, "N·m", allow_zero=True)
+    check_int("--n-steps", args.n_steps, 1)
+    check_int("--restarts", args.restarts, 1, allow_none=False)
+    for flag, v, unit in (("--lr", args.lr, ""), ("--max-step", args.max_step, ""), ("--se-tol", args.se_tol, ""),
+                          ("--sigma-rate", args.sigma_rate, "rad/s"), ("--sigma-angle", args.sigma_angle, "rad")):
+        check_positive(flag, v, unit, allow_none=False)
+    if not args.free.strip():
+        raise ValueError("--free: give at least one parameter name, e.g. --free J,b_p")
+

@@ -19,18 +19,18 @@ It writes:
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from pathlib import Path
 
-from ._common import add_params_options, load_params_from_args, progress
+from ._common import add_shared_options, load_params_from_args, progress, start_output
 
 
 def register(sub) -> None:
     p = sub.add_parser("impedance", help="joint impedance by exact linearisation: stiffness, damping, attenuation, "
                                          "stability, where the paper's claim would hold",
                        description=__doc__.split("\n\n")[0])
-    add_params_options(p)
-    p.add_argument("--out", type=Path, default=Path("results/impedance"), help="output folder (default: %(default)s)")
+    add_shared_options(p, "results/impedance")
     p.add_argument("--n-u", type=int, default=101, help="u_c0 levels along C0 (default: %(default)s)")
     p.add_argument("--n-f", type=int, default=50, help="frequencies (default: %(default)s)")
     p.add_argument("--f-max", type=float, default=20.0, help="highest frequency [Hz] (default: %(default)s)")
@@ -41,12 +41,13 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    params = load_params_from_args(args)
     for name in ("n_u", "n_f", "n_grid", "n_claim"):
         if getattr(args, name) < 2:
-            raise ValueError(f"--{name.replace('_', '-')} must be >= 2")
-    if not args.f_max > 0:
-        raise ValueError("--f-max must be > 0 Hz")
+            raise ValueError(f"--{name.replace('_', '-')} = {getattr(args, name)} must be an integer >= 2")
+    if not (math.isfinite(args.f_max) and args.f_max > 0):
+        raise ValueError(f"--f-max = {args.f_max} Hz must be > 0")
+    params = load_params_from_args(args)
+    start_output(args, args.out, params)
     sizes = dict(n_u=args.n_u, n_f=args.n_f, f_max=args.f_max, n_grid=args.n_grid, n_claim=args.n_claim)
     if args.quick:
         sizes = dict(n_u=6, n_f=8, f_max=args.f_max, n_grid=5, n_claim=3)

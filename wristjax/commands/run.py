@@ -13,7 +13,7 @@ from pathlib import Path
 from ..sensitivity import run_study as run_sensitivity_study
 from ..sweeps import load_sweep, run_sweep
 from ..trajectory import DEFAULT_DT
-from ._common import add_params_options, load_params_from_args, progress
+from ._common import add_shared_options, load_params_from_args, progress, start_output
 from .simulate import run as run_sim
 from .sweep import summary_lines
 from .tremor import load_config
@@ -33,8 +33,8 @@ def _stage_simulation(params, out: Path, args) -> list[str]:
     """Default tremor simulation of the three variants (θ(t) plot)."""
 
     ns = argparse.Namespace(**{**vars(args), "variant": "all", "duration": 2.0, "dt": DEFAULT_DT, "save_every": 5,
-                               "u_h": 0.0, "e_af": 0.2, "e_ae": 0.2, "fes_amplitude": None, "fes_width": 250e-6,
-                               "fes_frequency": 40.0, "tremor_amplitude": 0.1, "tremor_frequency": 5.0,
+                               "u_h": 0.0, "e_af": 0.2, "e_ae": 0.2, "fes_amplitude": None, "fes_width": None,
+                               "fes_frequency": None, "tremor_amplitude": 0.1, "tremor_frequency": 5.0,
                                "theta0": None, "out": out})
     run_sim(ns)
     return [f"simulation: trajectories of the three variants and theta.png in {out}/"]
@@ -69,8 +69,7 @@ def register(sub) -> None:
     p = sub.add_parser("run", help="the main job on the defaults: every study, with figures, into --out",
                        description="Run the main job: " + "; ".join(n for n, _, d in STAGES if d)
                        + " (add the slower stages with --all or --only).")
-    add_params_options(p)
-    p.add_argument("--out", type=Path, default=Path("results"), help="results folder (default: %(default)s)")
+    add_shared_options(p, "results", "results folder (one subfolder per stage)")
     p.add_argument("--only", default=None, help="comma-separated subset of stages: " + ", ".join(n for n, _, _ in STAGES))
     p.add_argument("--all", action="store_true",
                    help="also run the stages that are off by default: "
@@ -79,13 +78,13 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    params = load_params_from_args(args)
-    out = Path(args.out)
     only = None if args.only is None else {s.strip() for s in args.only.split(",")}
     summary = []
     unknown = set() if only is None else only - {n for n, _, _ in STAGES}
     if unknown:
         raise ValueError(f"--only: unknown stage(s) {sorted(unknown)}; known: {[n for n, _, _ in STAGES]}")
+    params = load_params_from_args(args)
+    out = start_output(args, args.out, params)
     for name, fn, default in STAGES:
         if only is not None and name not in only:
             continue
@@ -93,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
             continue
         t0 = time.time()
         progress(f"stage '{name}' ...")
-        lines = fn(params, out / name, args)
+        lines = fn(params, start_output(args, out / name, params), args)
         summary += lines
         progress(f"stage '{name}' done in {time.time() - t0:.1f} s")
     print("\nSummary")

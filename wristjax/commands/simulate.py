@@ -11,9 +11,10 @@ import numpy as np
 
 import wristjax as wj
 
-from ..io import save_figure, trajectory_arrays, write_csv, write_json, write_npz
+from ..io import TRAJECTORY_CSV_UNITS, save_figure, trajectory_arrays, write_csv, write_json, write_npz
 from ..trajectory import DEFAULT_DT
-from ._common import add_params_options, load_params_from_args, progress
+from ._common import add_shared_options, check_positive, load_params_from_args, progress, start_output
+
 
 
 def register(sub) -> None:
@@ -23,7 +24,7 @@ def register(sub) -> None:
         description="Simulate the wrist model under constant drive / FES and a sinusoidal external "
         "(tremor) moment; writes trajectory_<variant>.npz/.csv and theta.png into --out.",
     )
-    add_params_options(p)
+    add_shared_options(p, "results/simulate")
     p.add_argument("--variant", default="all", choices=["full", "simplified", "no_muscle", "all"],
                    help="model variant; 'all' runs the three side by side (default: %(default)s)")
     p.add_argument("--duration", type=float, default=2.0, help="simulated time [s] (default: %(default)s)")
@@ -37,14 +38,15 @@ def register(sub) -> None:
                    help="FES excitation of the extensor channel, in [0, 1] (default: 0.2)")
     p.add_argument("--fes-amplitude", type=float, nargs=2, default=None, metavar=("I_F", "I_E"),
                    help="instead of --e-af/--e-ae: pulse amplitudes [A] of the flexor and extensor channel")
-    p.add_argument("--fes-width", type=float, default=250e-6, help="pulse width [s] (default: %(default)s)")
-    p.add_argument("--fes-frequency", type=float, default=40.0, help="pulse frequency [Hz] (default: %(default)s)")
+    p.add_argument("--fes-width", type=float, default=None,
+                   help="with --fes-amplitude: pulse width [s] (default: 250e-6)")
+    p.add_argument("--fes-frequency", type=float, default=None,
+                   help="with --fes-amplitude: pulse frequency [Hz] (default: 40)")
     p.add_argument("--tremor-amplitude", type=float, default=0.1,
                    help="amplitude of the sinusoidal external moment [N·m] (default: %(default)s)")
     p.add_argument("--tremor-frequency", type=float, default=5.0, help="tremor frequency [Hz] (default: %(default)s)")
     p.add_argument("--theta0", type=float, default=None,
                    help="initial angle [rad]; default: the equilibrium of the initial inputs")
-    p.add_argument("--out", type=Path, default=Path("results/simulate"), help="output folder (default: %(default)s)")
     p.set_defaults(func=run)
 
 
@@ -55,23 +57,22 @@ def run(args: argparse.Namespace) -> int:
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
 
+    _check_args(args)
     params = load_params_from_args(args)
     lo, hi = float(params.joint.theta_min), float(params.joint.theta_max)
     if args.theta0 is not None and not (math.isfinite(args.theta0) and lo <= args.theta0 <= hi):
         raise ValueError(f"--theta0 = {args.theta0} rad is outside the model's valid range [{lo}, {hi}] rad "
                          "(MODEL.md §5); start inside it (the default is the equilibrium of the initial inputs)")
-    _check_args(args)
     M = params.n_muscles
     kw = dict(u_h=args.u_h, M_e=wj.sinusoid(args.tremor_amplitude, args.tremor_frequency))
     if args.fes_amplitude is not None:
-        kw["pulses"] = dict(amplitude=list(args.fes_amplitude), pulse_width=args.fes_width,
-                            frequency=args.fes_frequency)
+        kw["pulses"] = dict(amplitude=list(args.fes_amplitude), pulse_width=args.fes_width or 250e-6,
+                            frequency=args.fes_frequency or 40.0)
     else:
         kw.update(e_af=0.2 if args.e_af is None else args.e_af, e_ae=0.2 if args.e_ae is None else args.e_ae)
     inputs = wj.make_inputs(M, **kw)
     variants = ["no_muscle", "full", "simplified"] if args.variant == "all" else [args.variant]
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = start_output(args, args.out, params)
     colors = {"no_muscle": "k", "full": "r", "simplified": "g"}
     fig, ax = plt.subplots(figsize=(8, 3.5))
     flags = {}
@@ -83,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
         arr = trajectory_arrays(tr, params.names)
         write_npz(out / f"trajectory_{v}.npz", muscles=list(params.names), **arr)
         write_csv(out / f"trajectory_{v}.csv", {k: arr[k] for k in arr},
-                  header_comment=f"wristjax simulate, variant {v}; SI units (s, rad, rad/s, N, N·m)")
+                  header_comment=f"wristjax simulate, variant {v}; {TRAJECTORY_CSV_UNITS}")
         ax.plot(arr["t"], arr["theta"], colors.get(v, None), lw=1, label=v)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("θ [rad] (+ flexion)")
@@ -107,14 +108,20 @@ def _check_args(args) -> None:
         raise ValueError(f"--tremor-frequency = {args.tremor_frequency} Hz must be >= 0")
     if not math.isfinite(args.tremor_amplitude):
         raise ValueError(f"--tremor-amplitude = {args.tremor_amplitude} N·m must be finite")
-    if args.fes_amplitude is not None:
+    check_positive("--fes-frequency", args.fes_frequency, "Hz")
+    check_positive("--fes-width", args.fes_width, "s")
+    if args.fes_amplitude is None:
+        for flag, v in (("--fes-width", args.fes_width), ("--fes-frequency", args.fes_frequency)):
+            if v is not None:
+                raise ValueError(f"{flag} sets the pulse trains of --fes-amplitude I_F I_E [A]; without "
+                                 "--fes-amplitude it has no effect (the FES is then --e-af/--e-ae)")
+    else:
         if not all(math.isfinite(a) and a >= 0.0 for a in args.fes_amplitude):
             raise ValueError(f"--fes-amplitude = {list(args.fes_amplitude)} A must be >= 0 on both channels")
-        if not (math.isfinite(args.fes_frequency) and args.fes_frequency > 0.0):
-            raise ValueError(f"--fes-frequency = {args.fes_frequency} Hz must be > 0")
-        if not (math.isfinite(args.fes_width) and 0.0 < args.fes_width < 1.0 / args.fes_frequency):
-            raise ValueError(f"--fes-width = {args.fes_width} s must be > 0 and shorter than the pulse period "
-                             f"1/--fes-frequency = {1.0 / args.fes_frequency:g} s")
+        width, freq = args.fes_width or 250e-6, args.fes_frequency or 40.0
+        if not width < 1.0 / freq:
+            raise ValueError(f"--fes-width = {width} s must be shorter than the pulse period "
+                             f"1/--fes-frequency = {1.0 / freq:g} s")
     if not (math.isfinite(args.duration) and args.duration > 0.0):
         raise ValueError(f"--duration = {args.duration} s must be > 0")
     if not (math.isfinite(args.dt) and args.dt > 0.0):

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 
 from ..sweeps import load_sweep, run_sweep
-from ._common import progress
+from ..params_io import apply_settings
+from ._common import add_shared_options, check_int, load_params_from_args, progress, start_output
 
 
 def register(sub) -> None:
@@ -15,16 +17,33 @@ def register(sub) -> None:
                        "maps over the co-activation grid, the zero-torque curve, figures. Interrupted sweeps "
                        "resume from the finished chunks.")
     p.add_argument("sweep_file", type=Path, help="sweep definition, e.g. sweeps/default.toml")
-    p.add_argument("--out", type=Path, default=None, help="results folder (default: results/sweeps/<name>)")
-    p.add_argument("--max-chunks", type=int, default=None, help="stop after this many new chunks (resume later)")
+    add_shared_options(p, None, "results folder (default: results/sweeps/<name>); --params/--muscles replace "
+                       "the file's params_file/muscles, its [overrides] still apply, then every --set")
+    p.add_argument("--max-chunks", type=int, default=None, help="stop after this many new chunks, >= 1 (resume later)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    check_int("--max-chunks", args.max_chunks, 1)
     spec = load_sweep(args.sweep_file)
+    params = None
+    if args.params is not None or args.muscles is not None or args.set:
+        try:
+            base = load_params_from_args(args, settings=False) if (args.params or args.muscles) else spec.params()
+            base = base.replace(**spec.overrides)
+        except ValueError as e:
+            raise ValueError(f"{args.sweep_file}: [overrides]: {e}") from None
+        params = apply_settings(base, args.set or [], "--set")
+        spec = dataclasses.replace(spec, overrides={})
+    else:
+        try:
+            spec.params()
+        except ValueError as e:
+            raise ValueError(f"{args.sweep_file}: {e}") from None
     out = args.out if args.out is not None else Path("results/sweeps") / spec.name
+    start_output(args, out, params if params is not None else spec.params())
     progress(f"sweep '{spec.name}': {spec.n}x{spec.n} grid, variant {spec.variant}, into {out}/")
-    res = run_sweep(spec, out, max_chunks=args.max_chunks)
+    res = run_sweep(spec, out, params=params, max_chunks=args.max_chunks)
     if not res["complete"]:
         progress("sweep interrupted; rerun the same command to resume")
         return 0

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import time
+import tomllib
 from pathlib import Path
 
 import jax
@@ -28,8 +29,8 @@ import numpy as np
 import wristjax as wj
 
 from .. import tremor as T
-from ..io import read_toml, save_figure, trajectory_arrays, write_csv, write_json, write_npz
-from ._common import add_params_options, load_params_from_args, progress
+from ..io import TRAJECTORY_CSV_UNITS, read_toml, save_figure, trajectory_arrays, write_csv, write_json, write_npz
+from ._common import add_shared_options, load_params_from_args, progress, start_output
 
 DEFAULT_CONFIG = {
     "drive": {"amplitude": 0.2, "frequency": 5.0},
@@ -53,68 +54,214 @@ QUICK = {
 }
 
 
-def load_config(path=None, quick: bool = False) -> dict:
-    """Study configuration: defaults, overlaid by the TOML file, then by ``quick``.
+def load_config(path=None, quick: bool = False, flags=()) -> dict:
+    """Study configuration: defaults, overlaid by the TOML file, then by ``quick``, then by ``flags``.
+
+    Args:
+        path: study file (TOML) or None.
+        quick: the small smoke-test grids of :data:`QUICK`.
+        flags: ``(section, key, value, label)`` overrides from the command line (``label`` is the
+            flag named in errors, e.g. ``"--tremor-frequency"``).
+
+    Every value is then checked (:func:`check_config`), so a bad one fails before any work.
 
     Raises:
-        ValueError: unknown section or key (named), or a value of the wrong type.
+        ValueError: unknown section or key (named, with the known ones), a value of the wrong type
+            or out of range (naming the file and key, or the flag, and the unit).
     """
     cfg = {k: dict(v) for k, v in DEFAULT_CONFIG.items()}
+    origin: dict = {}
     if path is not None:
         path = Path(path)
         user = read_toml(path, "--config: file")
-        user.pop("study", None)  # free-form description
+        study = user.pop("study", {})
+        if not isinstance(study, dict) or set(study) - {"description"}:
+            raise ValueError(f"{path}: [study] takes only a free-text description = \"...\"")
         for sec, vals in user.items():
             if sec not in cfg:
-                raise ValueError(f"{path}: unknown section [{sec}]; known: {sorted(cfg)}")
+                raise ValueError(f"{path}: unknown section or key {sec!r}; known sections: "
+                                 f"{', '.join(['study', *cfg])}")
             if not isinstance(vals, dict):
                 raise ValueError(f"{path}: [{sec}] must be a table")
             for k, v in vals.items():
-                if k not in cfg[sec]:
-                    raise ValueError(f"{path}: unknown key {sec}.{k}; known: {sorted(cfg[sec])}")
-                ref = cfg[sec][k]
-                grid = isinstance(ref, dict)
-                if (isinstance(ref, bool) != isinstance(v, bool)) or (
-                        isinstance(ref, (int, float)) and not isinstance(v, (int, float))) or (
-                        isinstance(ref, list) and not isinstance(v, list)) or (
-                        grid and not isinstance(v, (dict, list))):
-                    raise ValueError(f"{path}: {sec}.{k} has the wrong type ({type(v).__name__}, expected "
-                                     f"{type(ref).__name__})")
-                cfg[sec][k] = v
+                _set(cfg, origin, sec, k, v, f"{path}: {sec}.{k}")
     if quick:
         for sec, vals in QUICK.items():
             cfg[sec].update(vals)
+    for sec, k, v, label in flags:
+        _set(cfg, origin, sec, k, v, label)
+    check_config(cfg, origin)
     return cfg
+
+
+def _set(cfg, origin, sec, k, v, label):
+    if sec not in cfg:
+        raise ValueError(f"{label}: unknown section {sec!r}; known: {', '.join(cfg)}")
+    if k not in cfg[sec]:
+        raise ValueError(f"{label}: unknown key {sec}.{k}; known in [{sec}]: {', '.join(cfg[sec])}")
+    ref = DEFAULT_CONFIG[sec][k]
+    grid = isinstance(ref, dict)
+    if (isinstance(ref, bool) != isinstance(v, bool)) or (
+            isinstance(ref, (int, float)) and not isinstance(v, (int, float))) or (
+            isinstance(ref, int) and not isinstance(ref, bool) and not isinstance(v, int)) or (
+            isinstance(ref, list) and not isinstance(v, list)) or (
+            grid and not isinstance(v, (dict, list))):
+        raise ValueError(f"{label} has the wrong type ({type(v).__name__}, expected {type(ref).__name__})")
+    cfg[sec][k] = v
+    origin[(sec, k)] = label
+
+
+_UNITS = {"amplitude": "N·m", "frequency": "Hz", "duration": "s", "t_transient": "s", "burst_amplitude": "A",
+          "pulse_width": "s", "pulse_frequency": "Hz"}
+
+
+def check_config(cfg: dict, origin: dict | None = None) -> None:
+    """Every value of a study configuration in range; ValueError naming the key (or flag) and its unit."""
+    origin = origin or {}
+
+    def name(sec, k):
+        return origin.get((sec, k), f"{sec}.{k}")
+
+    def need(ok, sec, k, what):
+        if not ok:
+            u = _UNITS.get(k, "")
+            v = cfg[sec][k]
+            raise ValueError(f"{name(sec, k)} = {v}{(' ' + u) if u and not isinstance(v, dict) else ''} {what}")
+
+    def fin(x):
+        return isinstance(x, (int, float)) and np.isfinite(x)
+
+    d = cfg["drive"]
+    need(fin(d["amplitude"]) and d["amplitude"] >= 0, "drive", "amplitude", "must be >= 0")
+    need(fin(d["frequency"]) and d["frequency"] > 0, "drive", "frequency", "must be > 0")
+    for sec, c in cfg.items():
+        if "duration" in c:
+            need(fin(c["duration"]) and c["duration"] > 0, sec, "duration", "must be > 0")
+            need(fin(c["t_transient"]) and 0 <= c["t_transient"] < c["duration"], sec, "t_transient",
+                 f"must lie in [0, {sec}.duration = {c['duration']} s)")
+            need(c["save_every"] >= 1, sec, "save_every", "must be an integer >= 1")
+        if "e_af" in c:
+            need(fin(c["e_af"]) and 0 <= c["e_af"] <= 1, sec, "e_af", "must lie in [0, 1]")
+    for sec, known in (("fig5", wj.SIMULATE_VARIANTS), ("maps", T.MAP_VARIANTS)):
+        bad = [v for v in cfg[sec]["variants"] if v not in known]
+        need(not bad and cfg[sec]["variants"], sec, "variants", f"must be a non-empty list from {', '.join(known)}")
+    m = cfg["maps"]
+    for k, lo, hi, word in (("u_c0", 0.0, 1.0, "in [0, 1]"), ("frequencies", 0.0, np.inf, "> 0 Hz")):
+        try:
+            g = _grid(m[k], name("maps", k))
+        except (ValueError, TypeError) as e:
+            raise ValueError(str(e)) from None
+        ok = np.all(np.isfinite(g)) and np.all(g >= lo) and np.all(g <= hi) and (k == "u_c0" or np.all(g > 0))
+        need(ok, "maps", k, f"must give values {word}")
+        if k == "frequencies" and ok:
+            need(g.min() * (m["duration"] - m["t_transient"]) >= 1 - 1e-9, "maps", "duration",
+                 f"minus maps.t_transient must hold one period of the lowest map frequency {g.min():g} Hz")
+    need(m["batch_size"] >= 0, "maps", "batch_size", "must be an integer >= 0 (0: all at once)")
+    f = cfg["fes_tremor"]
+    need(fin(f["burst_amplitude"]) and f["burst_amplitude"] >= 0, "fes_tremor", "burst_amplitude", "must be >= 0")
+    need(fin(f["pulse_frequency"]) and f["pulse_frequency"] > 0, "fes_tremor", "pulse_frequency", "must be > 0")
+    need(fin(f["pulse_width"]) and 0 < f["pulse_width"] < 1.0 / f["pulse_frequency"], "fes_tremor", "pulse_width",
+         "must be > 0 and shorter than the pulse period 1/pulse_frequency")
+    need(fin(f["duty"]) and 0 < f["duty"] < 1, "fes_tremor", "duty", "must lie in (0, 1)")
 
 
 def _grid(spec, name):
     """A grid from ``{start, stop, num}`` (inclusive linspace) or an explicit list of values."""
 
     if isinstance(spec, dict):
-        if set(spec) != {"start", "stop", "num"} or not isinstance(spec["num"], int) or spec["num"] < 1:
+        if set(spec) != {"start", "stop", "num"} or not isinstance(spec["num"], int) or spec["num"] < 1 or not all(
+                isinstance(spec[k], (int, float)) and not isinstance(spec[k], bool) for k in ("start", "stop")):
             raise ValueError(f"{name} must be {{start = ..., stop = ..., num = <int >= 1>}} or a list of values")
         return np.linspace(float(spec["start"]), float(spec["stop"]), spec["num"])
-    arr = np.asarray(spec, float)
-    if arr.ndim != 1 or arr.size == 0:
-        raise ValueError(f"{name} must be {{start, stop, num}} or a non-empty list of values")
-    return arr
+    if not isinstance(spec, list) or not spec or not all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in spec):
+        raise ValueError(f"{name} must be {{start, stop, num}} or a non-empty list of numbers")
+    return np.asarray(spec, float)
+
+
+def _grid_flag(text: str, flag: str):
+    """``"0,0.5,1"`` (values) or ``"0:1:11"`` (start:stop:num) from a command-line flag."""
+    try:
+        if ":" in text:
+            a, b, n = text.split(":")
+            return {"start": float(a), "stop": float(b), "num": int(n)}
+        return [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ValueError(f"{flag} {text!r}: give comma-separated values (0,0.5,1) or START:STOP:NUM (0:1:11)") \
+            from None
+
+
+PARTS = ("fig5", "maps", "mechanisms", "fes_tremor")
 
 
 def register(sub) -> None:
     p = sub.add_parser("tremor", help="tremor suppression by co-contraction: Fig. 5, attenuation maps, mechanisms",
-                       description=__doc__.split("\n\n")[0] + " See sweeps/tremor.toml for the options.")
-    add_params_options(p)
+                       description=__doc__.split("\n\n")[0] + " See sweeps/tremor.toml for the options; every one "
+                       "is also reachable from flags (the named ones below, or --study SECTION.KEY=VALUE).  "
+                       "Flags override the file.")
+    add_shared_options(p, "results/tremor")
     p.add_argument("--config", type=Path, default=None,
                    help="study file (TOML; e.g. sweeps/tremor.toml); default: built-in defaults")
     p.add_argument("--quick", action="store_true", help="small grids and short runs (a smoke test)")
-    p.add_argument("--out", type=Path, default=Path("results/tremor"), help="output folder (default: %(default)s)")
+    p.add_argument("--tremor-amplitude", type=float, default=None,
+                   help="tremor moment amplitude [N·m] (drive.amplitude; default 0.2)")
+    p.add_argument("--tremor-frequency", type=float, default=None,
+                   help="tremor frequency [Hz] of Fig. 5, the mechanisms and the FES bursts (drive.frequency; "
+                        "default 5)")
+    p.add_argument("--e-af", type=float, default=None,
+                   help="flexor co-activation e_af in [0, 1] of Fig. 5, the mechanisms and the FES-tremor run; "
+                        "e_ae is taken on the zero-torque curve (default 0.2)")
+    p.add_argument("--u-c0", default=None, metavar="VALUES",
+                   help="co-contraction levels of the maps along C0, in [0, 1]: 0,0.5,1 or START:STOP:NUM")
+    p.add_argument("--frequencies", default=None, metavar="VALUES",
+                   help="tremor frequencies of the maps [Hz]: 3,5,8 or START:STOP:NUM")
+    p.add_argument("--burst-amplitude", type=float, default=None,
+                   help="FES-tremor burst pulse amplitude [A] (fes_tremor.burst_amplitude; default 0.025)")
+    p.add_argument("--parts", default=None,
+                   help=f"comma-separated parts to run, the others off: {', '.join(PARTS)} (default: the file's)")
+    p.add_argument("--study", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="any study option in TOML syntax, e.g. maps.duration=3.0 or 'fig5.variants=[\"full\"]'")
     p.set_defaults(func=run)
 
 
+def _flags(args) -> list:
+    """The command-line overrides as ``(section, key, value, flag)``."""
+    out = []
+    for flag, val in (("--tremor-amplitude", args.tremor_amplitude), ("--tremor-frequency", args.tremor_frequency)):
+        if val is not None:
+            out.append(("drive", flag.split("-")[-1], val, flag))
+    if args.e_af is not None:
+        out += [(sec, "e_af", args.e_af, "--e-af") for sec in ("fig5", "mechanisms", "fes_tremor")]
+    if args.burst_amplitude is not None:
+        out.append(("fes_tremor", "burst_amplitude", args.burst_amplitude, "--burst-amplitude"))
+    for flag, key, text in (("--u-c0", "u_c0", args.u_c0), ("--frequencies", "frequencies", args.frequencies)):
+        if text is not None:
+            out.append(("maps", key, _grid_flag(text, flag), flag))
+    if args.parts is not None:
+        parts = [x.strip() for x in args.parts.split(",") if x.strip()]
+        bad = [x for x in parts if x not in PARTS]
+        if bad or not parts:
+            raise ValueError(f"--parts {args.parts!r}: unknown part(s) {bad}; known: {', '.join(PARTS)}")
+        out += [(sec, "enabled", sec in parts, "--parts") for sec in PARTS]
+    for item in args.study:
+        key, sep, text = item.partition("=")
+        sec, dot, k = key.strip().partition(".")
+        if not sep or not dot:
+            raise ValueError(f"--study {item!r}: expected SECTION.KEY=VALUE, e.g. maps.duration=3.0")
+        try:
+            val = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            raise ValueError(f"--study {item!r}: {text!r} is not a TOML value (numbers, true/false, "
+                             "[lists], {start = 0, stop = 1, num = 5})") from None
+        out.append((sec, k.strip(), val, f"--study {sec}.{k.strip()}"))
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
+    cfg = load_config(args.config, args.quick, _flags(args))
     params = load_params_from_args(args)
-    cfg = load_config(args.config, args.quick)
-    lines = run_study(params, Path(args.out), cfg)
+    out = start_output(args, args.out, params)
+    lines = run_study(params, out, cfg)
     print("\n".join(lines))
     return 0
 
@@ -164,7 +311,7 @@ def _fig5(params, out, cfg, A, f, T, np, write_json):
         write_npz(out / f"trajectory_{v}.npz", muscles=list(params.names), **arr)
         write_csv(out / f"trajectory_{v}.csv", arr, header_comment=(
             f"wristjax tremor fig5, variant {v}; e_af={r.e_af:.6g}, e_ae={r.e_ae:.6g}; tremor {A} N·m at {f} Hz; "
-            "SI units (s, rad, rad/s, N, N·m)"))
+            + TRAJECTORY_CSV_UNITS))
         ax.plot(arr["t"], np.degrees(arr["theta"]), T.FIG5_COLORS.get(v), lw=1,
                 ls="--" if v == "reduced" else "-", label=v.replace("_", " "))
     ax.set_xlabel("time [s]")
