@@ -109,9 +109,18 @@ def _remove_line(tmp_path, p3, prefix):
 
 @pytest.mark.parametrize("prefix,field", [("k_p =", "joint.k_p"), ("T_en =", "muscles.FCR.T_en"),
                                           ("lmt_coef =", "muscles.FCR.lmt_coef")])
-def test_incomplete_file_names_missing_field(tmp_path, p3, prefix, field):
+def test_a_field_left_out_takes_its_default(tmp_path, p3, prefix, field):
+    """Partial files (issue 16): a field removed from a full file is the default, not an error."""
     path = _remove_line(tmp_path, p3, prefix)
-    with pytest.raises(ValueError, match=field.replace(".", r"\.")):
+    q = wj.load_params(path)
+    for a, b in zip(jax.tree.leaves(p3), jax.tree.leaves(q), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_a_muscle_outside_the_library_must_give_every_field(tmp_path, p3):
+    path = _write_and_break(tmp_path, p3, "[muscles.FCR]", "[muscles.XYZ]")
+    path.write_text(path.read_text().replace('muscles = ["FCR"', 'muscles = ["XYZ"').replace("T_en = 0.03", "", 1))
+    with pytest.raises(ValueError, match=r"missing field muscles\.XYZ\.T_en.*not a library muscle"):
         wj.load_params(path)
 
 

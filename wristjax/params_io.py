@@ -330,8 +330,11 @@ def apply_settings(params: Params, settings: Sequence[str], what: str = "--set")
             e = parse_handle(name, params, what)
         except ValueError as err:
             msg = str(err).removeprefix(f"{what}: ")
-            raise ValueError(f"{what} {s!r}: {msg}; known names: {_known(MUSCLE_FIELDS + JOINT_FIELDS)}; a muscle "
-                             f"field takes [MUSCLE] (muscles {_known(params.names)})") from None
+            if "unknown parameter name" in msg:
+                msg += f"; known names: {_known(MUSCLE_FIELDS + JOINT_FIELDS)}"
+            elif "muscle" in msg:
+                msg += f" (muscles here: {_known(params.names)})"
+            raise ValueError(f"{what} {s!r}: {msg}") from None
         if e[0] == "lmt_coef" and e[2] < 0:
             raise ValueError(f"{what} {s!r}: give one coefficient, lmt_coef[MUSCLE,k] or lmt_coef[k]")
         try:

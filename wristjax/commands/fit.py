@@ -17,6 +17,7 @@ import numpy as np
 import wristjax as wj
 
 from ..inference import fit, save_fit
+from ..inference.problem import parse_free
 from ..io import save_figure
 from ..trajectory import DEFAULT_DT
 from ..handles import split_handle
@@ -84,7 +85,10 @@ def run(args: argparse.Namespace) -> int:
         drive0["tremor_amplitude"] = args.tremor_amplitude
     if args.tremor_frequency is not None:
         drive0["tremor_frequency"] = args.tremor_frequency
-
+    try:  # the free names, checked before the banner (the fit resolves them again)
+        parse_free(args.free, params, len(recs), drive0=drive0)
+    except ValueError as e:
+        raise ValueError(f"--free {args.free}: {str(e).removeprefix('free: ')}") from None
     progress(f"fitting {len(recs)} recording(s) ({', '.join(r.label for r in recs)}), free: {args.free}; "
              f"variant {args.variant}, method {args.method} (the first step compiles)")
     res = fit(recs, params, free=args.free, drive0=drive0 or None, variant=args.variant, dt=args.dt,
