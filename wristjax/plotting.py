@@ -11,8 +11,16 @@ from pathlib import Path
 import numpy as np
 
 from .io import save_figure
+from .tremor.study import FIG5_COLORS
 
-__all__ = ["plot_maps", "plot_episodes"]
+__all__ = ["plot_maps", "plot_episodes", "VARIANT_STYLES", "VARIANT_MARKERS"]
+
+#: line style of each model variant in every figure: the paper's colours (black / red / green, reduced
+#: blue) and a distinct dash pattern, so the curves stay apart in grey scale and for red-green colour blindness
+VARIANT_STYLES = {v: dict(color=FIG5_COLORS[v], ls=ls) for v, ls in
+                  (("no_muscle", "-"), ("full", "--"), ("simplified", ":"), ("reduced", "-."))}
+#: marker of each variant where the line style already encodes something else (attenuation figures)
+VARIANT_MARKERS = {"no_muscle": "x", "full": "o", "simplified": "s", "reduced": "^"}
 
 _MAPS = (("equilibrium", "theta", "θ* [rad] (+ flexion)", "equilibrium angle (paper Fig. 6)"),
          ("stiffness", "k_c", "k_c [N·m/rad]", "co-contraction stiffness (paper Fig. 7)"))
@@ -37,8 +45,8 @@ def _surface(plt, EF, EE, Z, cv, valid, key, zlabel, title):
     ax.plot_surface(EF, EE, Z, cmap="viridis", linewidth=0, antialiased=True, alpha=0.85)
     zc = np.zeros_like(cv["e_af"]) if key == "theta" else cv["k_c"]
     ax.plot(cv["e_af"][valid], cv["e_ae"][valid], zc[valid], "r-", lw=2.5, label="C0 (θ* = 0)")
-    ax.plot(cv["e_af"][valid], cv["e_ae"][valid], np.full(valid.sum(), np.nanmin(Z)), "r--", lw=1.5,
-            label="projection")
+    ax.plot(cv["e_af"][valid], cv["e_ae"][valid], np.full(valid.sum(), np.nanmin(Z)), color="0.3", ls=":", lw=1.5,
+            label="C0 projected on the floor")
     ax.set_xlabel("e_af (flexor FES)")
     ax.set_ylabel("e_ae (extensor FES)")
     ax.set_zlabel(zlabel)
@@ -130,13 +138,16 @@ def plot_episodes(result, t=None, rate=None, *, f_max: float = 15.0, title: str 
     fr = result.frames
     ax_r = fig.add_subplot(gs[r0 + 1, 0], sharex=ax_s)
     ax_r.plot(fr["t"], fr["ratio"], lw=0.7, color="tab:blue", label=f"P({lo:g}-{hi:g} Hz) / P(ref band)")
-    ax_r.axhline(s["ratio_threshold"], color="tab:blue", ls=":", lw=0.8)
+    ax_r.axhline(s["ratio_threshold"], color="tab:blue", ls=":", lw=0.8, label="ratio threshold")
     ax_r.set_ylim(0, 1)
     ax_r.set_ylabel("band-power ratio")
     ax_q = ax_r.twinx()
-    ax_q.semilogy(fr["t"], np.degrees(fr["rms"]), lw=0.7, color="tab:orange", label="tremor-band rms")
-    ax_q.axhline(np.degrees(s["min_rms"]), color="tab:orange", ls=":", lw=0.8)
+    ax_q.semilogy(fr["t"], np.degrees(fr["rms"]), lw=0.7, color="tab:orange", ls="--", label="tremor-band rms")
+    ax_q.axhline(np.degrees(s["min_rms"]), color="tab:orange", ls="-.", lw=0.8, label="rms threshold")
     ax_q.set_ylabel("rms [deg/s]")
+    h1, l1 = ax_r.get_legend_handles_labels()
+    h2, l2 = ax_q.get_legend_handles_labels()
+    ax_q.legend(h1 + h2, l1 + l2, loc="upper right", fontsize=7)  # one legend: solid/dotted vs dashed/dash-dot
     ax_p = fig.add_subplot(gs[r0 + 2, 0], sharex=ax_s)
     ax_p.plot(fr["t"], fr["peak_hz"], ".", ms=2, color="k")
     ax_p.set_ylim(lo, hi)

@@ -106,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     for i, rec in enumerate(recs):
         ax = axes[i, 0]
         ax.plot(rec.t, rec.angular_rate, color="0.5", lw=0.8, label="recorded")
-        ax.plot(rec.t, res.model_rate[i], "r", lw=1.0, label="fitted model")
+        ax.plot(rec.t, res.model_rate[i], "r--", lw=1.0, label="fitted model")
         ax.set_ylabel("angular rate [rad/s]\n(+ flexion)")
         ax.set_title(rec.label, fontsize=9)
         ax.legend(loc="upper right", fontsize=8)

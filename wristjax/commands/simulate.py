@@ -11,6 +11,7 @@ import numpy as np
 
 import wristjax as wj
 
+from ..plotting import VARIANT_STYLES
 from ..io import TRAJECTORY_CSV_UNITS, save_figure, trajectory_arrays, write_csv, write_json, write_npz
 from ..trajectory import DEFAULT_DT
 from ._common import add_shared_options, check_positive, load_params_from_args, progress, start_output
@@ -73,7 +74,6 @@ def run(args: argparse.Namespace) -> int:
     inputs = wj.make_inputs(M, **kw)
     variants = ["no_muscle", "full", "simplified"] if args.variant == "all" else [args.variant]
     out = start_output(args, args.out, params)
-    colors = {"no_muscle": "k", "full": "r", "simplified": "g"}
     fig, ax = plt.subplots(figsize=(8, 3.5))
     flags = {}
     for v in variants:
@@ -85,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
         write_npz(out / f"trajectory_{v}.npz", muscles=list(params.names), **arr)
         write_csv(out / f"trajectory_{v}.csv", {k: arr[k] for k in arr},
                   header_comment=f"wristjax simulate, variant {v}; {TRAJECTORY_CSV_UNITS}")
-        ax.plot(arr["t"], arr["theta"], colors.get(v, None), lw=1, label=v)
+        ax.plot(arr["t"], arr["theta"], lw=1.2, label=v.replace("_", " "), **VARIANT_STYLES.get(v, {}))
     ax.set_xlabel("time [s]")
     ax.set_ylabel("θ [rad] (+ flexion)")
     ax.set_title(f"tremor {args.tremor_amplitude} N·m at {args.tremor_frequency} Hz")

@@ -29,6 +29,7 @@ import numpy as np
 import wristjax as wj
 
 from .. import tremor as T
+from ..plotting import VARIANT_MARKERS, VARIANT_STYLES
 from ..io import TRAJECTORY_CSV_UNITS, read_toml, save_figure, trajectory_arrays, write_csv, write_json, write_npz
 from ._common import add_shared_options, load_params_from_args, progress, start_output
 
@@ -312,8 +313,7 @@ def _fig5(params, out, cfg, A, f, T, np, write_json):
         write_csv(out / f"trajectory_{v}.csv", arr, header_comment=(
             f"wristjax tremor fig5, variant {v}; e_af={r.e_af:.6g}, e_ae={r.e_ae:.6g}; tremor {A} N·m at {f} Hz; "
             + TRAJECTORY_CSV_UNITS))
-        ax.plot(arr["t"], np.degrees(arr["theta"]), T.FIG5_COLORS.get(v), lw=1,
-                ls="--" if v == "reduced" else "-", label=v.replace("_", " "))
+        ax.plot(arr["t"], np.degrees(arr["theta"]), lw=1.2, label=v.replace("_", " "), **VARIANT_STYLES.get(v, {}))
     ax.set_xlabel("time [s]")
     ax.set_ylabel("θ [deg] (+ flexion)")
     ax.set_title(f"Fig. 5: tremor {A} N·m at {f} Hz, e_af = {r.e_af:.3f}, e_ae = {r.e_ae:.3f} (zero-torque curve)")
@@ -371,7 +371,7 @@ def _maps(params, out, cfg, A, curve, T, np):
         + f"; tremor amplitude {A} N·m; attenuation = theta amplitude / no-muscle theta amplitude; "
         "amplitudes rad and rad/s; k_c N·m/rad; zero-torque curve: " + m.curve_source))
     # figures
-    styles = {"full": "r", "simplified": "g", "reduced": "b"}
+    styles = {v: VARIANT_STYLES[v]["color"] for v in m.metrics}
     title = f"tremor {A} N·m: below 1 = attenuated, above 1 = amplified"
     picks_f = sorted({0, len(fr) // 2, len(fr) - 1})
     _attenuation_figure(m.u_c0, {v: [(m.attenuation[v][:, j], f"{v}, {fr[j]:.1f} Hz") for j in picks_f]
@@ -446,7 +446,7 @@ def _fes(params, out, cfg, f, T, np, jax):
         f"co-contraction e_af={e_af:.4g}, e_ae={e_ae:.4g}; s, rad/s, rad"))
     fig, ax = plt.subplots(figsize=(8, 3.5))
     ax.plot(cols["t"], cols["omega_bursts"], "k", lw=1, label="extensor bursts")
-    ax.plot(cols["t"], cols["omega_cocontraction"], "r", lw=1, label="bursts + FCR/ECR co-contraction")
+    ax.plot(cols["t"], cols["omega_cocontraction"], "r--", lw=1, label="bursts + FCR/ECR co-contraction")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("angular rate ω [rad/s]")
     ax.set_title(f"FES-induced tremor at {f} Hz (Fig. 3 protocol), full model")
@@ -467,7 +467,8 @@ def _attenuation_figure(x, series, styles, xlabel, title, path):
     fig, ax = plt.subplots(figsize=(6, 4))
     for v, curves in series.items():
         for (y, label), ls in zip(curves, ("-", "--", ":"), strict=False):
-            ax.plot(x, y, color=styles.get(v, "k"), linestyle=ls, marker=".", label=label)
+            ax.plot(x, y, color=styles.get(v, "k"), linestyle=ls, marker=VARIANT_MARKERS.get(v, "."), ms=4,
+                    label=label)  # colour and marker: the variant; line style: the frequency / level
     ax.set_xlabel(xlabel)
     ax.set_ylabel("attenuation ratio θ / θ(no muscle)")
     ax.axhline(1.0, color="0.5", lw=0.8)
