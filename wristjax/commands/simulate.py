@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import inspect
 import math
 import sys
 from pathlib import Path
@@ -16,6 +17,10 @@ from ..io import TRAJECTORY_CSV_UNITS, save_figure, trajectory_arrays, write_csv
 from ..trajectory import DEFAULT_DT
 from ._common import add_shared_options, check_positive, load_params_from_args, progress, start_output
 
+
+
+#: the pulse-frequency bound of wristjax.simulate's default max_frequency [Hz]
+MAX_PULSE_FREQUENCY = inspect.signature(wj.simulate).parameters["max_frequency"].default
 
 
 def register(sub) -> None:
@@ -109,6 +114,9 @@ def _check_args(args) -> None:
     if not math.isfinite(args.tremor_amplitude):
         raise ValueError(f"--tremor-amplitude = {args.tremor_amplitude} N·m must be finite")
     check_positive("--fes-frequency", args.fes_frequency, "Hz")
+    if args.fes_frequency is not None and args.fes_frequency > MAX_PULSE_FREQUENCY:
+        raise ValueError(f"--fes-frequency = {args.fes_frequency} Hz is above the {MAX_PULSE_FREQUENCY:g} Hz the "
+                         "pulse integration is sized for")
     check_positive("--fes-width", args.fes_width, "s")
     if args.fes_amplitude is None:
         for flag, v in (("--fes-width", args.fes_width), ("--fes-frequency", args.fes_frequency)):
