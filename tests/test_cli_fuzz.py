@@ -101,8 +101,8 @@ def _finite_outputs(out: Path) -> list[str]:
     bad = []
     for f in sorted(out.rglob("*")):
         if f.suffix == ".csv":
-            a = np.genfromtxt(f, delimiter=",", comments="#", skip_header=1)
-            if a.size and not np.all(np.isfinite(a)):
+            rows = [ln for ln in f.read_text().splitlines() if ln and not ln.startswith("#")][1:]  # after the header
+            if not all(math.isfinite(float(x)) for ln in rows for x in ln.split(",")):
                 bad.append(f.name)
         elif f.suffix == ".npz":
             with np.load(f) as z:

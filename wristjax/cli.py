@@ -75,6 +75,13 @@ def main(argv=None) -> int:
     except OSError as e:  # a missing file, a folder that cannot be written: one line, no traceback
         print(f"wristjax {args.command}: error: {e.strerror or e}: {e.filename or ''}".rstrip(": "), file=sys.stderr)
         return 2
+    except (MemoryError, jax.errors.JaxRuntimeError) as e:
+        text = str(e)
+        if not isinstance(e, MemoryError) and "Out of memory" not in text and "RESOURCE_EXHAUSTED" not in text:
+            raise  # not a user's problem: a bug, keep its traceback
+        print(f"wristjax {args.command}: error: out of memory ({text.splitlines()[0][-160:] if text else 'MemoryError'}); "
+              "make the problem smaller (shorter --duration, larger --save-every, smaller grids)", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"wristjax {args.command}: interrupted; files already written are complete (they are written "
               "atomically), a sweep resumes from its last finished chunk", file=sys.stderr)

@@ -19,6 +19,11 @@ from ._common import add_shared_options, check_positive, load_params_from_args, 
 
 
 
+#: bounds of one run: integration steps, and memory of the saved trajectory (≈ 200 float64 per sample
+#: covers 14 fields per muscle for up to 5 muscles plus the joint's; GiB)
+MAX_STEPS = 5e7
+BYTES_PER_SAMPLE = 8 * (11 + 14 * 5)
+MAX_OUTPUT_GIB = 4
 #: the pulse-frequency bound of wristjax.simulate's default max_frequency [Hz]
 MAX_PULSE_FREQUENCY = inspect.signature(wj.simulate).parameters["max_frequency"].default
 
@@ -136,6 +141,15 @@ def _check_args(args) -> None:
         raise ValueError(f"--dt = {args.dt} s must be > 0")
     if args.save_every < 1:
         raise ValueError(f"--save-every = {args.save_every} must be >= 1")
+    n_steps = args.duration / args.dt
+    if n_steps > MAX_STEPS:
+        raise ValueError(f"--duration = {args.duration} s at --dt = {args.dt} s is {n_steps:.3g} integration steps, "
+                         f"more than this command runs ({MAX_STEPS:.0e}); shorten --duration or raise --dt")
+    gib = n_steps / args.save_every * BYTES_PER_SAMPLE / 2**30
+    if gib > MAX_OUTPUT_GIB:
+        raise ValueError(f"--duration = {args.duration} s with --dt = {args.dt} s and --save-every = "
+                         f"{args.save_every} keeps {n_steps / args.save_every:.3g} samples (~{gib:.0f} GiB per "
+                         f"variant, above {MAX_OUTPUT_GIB} GiB); raise --save-every or shorten --duration")
 
 
 def _check_trajectory(tr, params, variant: str) -> dict:
