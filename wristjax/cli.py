@@ -79,8 +79,9 @@ def main(argv=None) -> int:
         text = str(e)
         if not isinstance(e, MemoryError) and "Out of memory" not in text and "RESOURCE_EXHAUSTED" not in text:
             raise  # not a user's problem: a bug, keep its traceback
-        print(f"wristjax {args.command}: error: out of memory ({text.splitlines()[0][-160:] if text else 'MemoryError'}); "
-              "make the problem smaller (shorter --duration, larger --save-every, smaller grids)", file=sys.stderr)
+        what = text.splitlines()[0][-160:] if text else "MemoryError"
+        print(f"wristjax {args.command}: error: out of memory ({what}); make the problem smaller (shorter "
+              "--duration, larger --save-every, smaller grids)", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"wristjax {args.command}: interrupted; files already written are complete (they are written "
