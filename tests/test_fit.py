@@ -334,4 +334,7 @@ def test_cli_fit_writes_outputs(tmp_path, capsys):
     assert rep["names"] == ["J", "tremor_amplitude"] and len(rep["stderr"]) == 2
     assert "| `J` |" in (tmp_path / "out" / "report.md").read_text()
     wj.load_params(tmp_path / "out" / "params.toml")
+    j_line = next(ln for ln in (tmp_path / "out" / "params.toml").read_text().splitlines() if ln.startswith("J ="))
+    assert j_line.endswith("FITTED") and "EXACT" not in j_line  # a fitted J keeps no "EXACT" label (issue 16)
+    assert (tmp_path / "out" / "provenance.json").exists() and (tmp_path / "out" / "params_used.toml").exists()
     assert main(["fit", str(DATA / "sinusoid_simplified.csv"), "--free", "tau_d", "--out", str(tmp_path)]) == 2
