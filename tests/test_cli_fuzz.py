@@ -142,7 +142,10 @@ def _cases(rng, tmp: Path):
     for i in range(N_PARAMS):
         path = tmp / f"p{i}.toml"
         path.write_text(_mutate_lines(rng, text if rng.random() < 0.7 else "[joint]\nJ = 0.004\n", _TOKENS))
-        if i % 6 == 0:
+        if i % 6 == 0:  # a small partial file with one odd value, run for real
+            field = rng.choice(["[joint]\nJ", "[joint]\nk_p", "[joint]\nb_p", "[muscles.FCR]\nk_rfs",
+                                "[muscles.ECRL]\nF0", "[muscles.ECRB]\neps0_se", "[joint]\npronation"])
+            path.write_text(f"{field} = {rng.choice(['0.5', '3', '-0.5', '0', '1e-6', '50', 'nan', '0.01'])}\n")
             out = tmp / f"psim{i}"
             yield "params file (simulate)", ["simulate", "--params", str(path), "--variant", "no_muscle",
                                              "--duration", "0.02", "--theta0", "0", "--out", str(out)], out, False
@@ -188,12 +191,14 @@ def test_cli_fuzz(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(fit_cmd, "fit", stub)
     monkeypatch.chdir(tmp_path)
     rng = random.Random(SEED)
-    findings, codes = [], collections.Counter()
+    findings, codes, samples = [], collections.Counter(), collections.defaultdict(list)
     n = 0
     for label, argv, out, toml_out in _cases(rng, tmp_path):
         n += 1
         code, err, stdout = _run(argv, capsys)
         codes[(label, code if isinstance(code, int) or code == "reached" else "EXCEPTION")] += 1
+        if code == 2 and len(samples[label]) < 3:
+            samples[label].append(err.strip().splitlines()[-1][:200] if err.strip() else "")
         if not (code in (0, 1, 2, 130, "reached")) or "Traceback" in err:
             findings.append((argv, code, err[-500:]))
         elif code == 2 and err.count("\n") != 1 and "usage:" not in err:
@@ -207,7 +212,8 @@ def test_cli_fuzz(tmp_path, capsys, monkeypatch):
             if not all(math.isfinite(v) for v in vals):
                 findings.append((argv, "exit 0 with non-finite parameters", stdout[-300:]))
     summary = {f"{k[0]} -> {k[1]}": v for k, v in sorted(codes.items(), key=str)}
-    print(f"\nCLI fuzz: {n} cases (seed {SEED})\n" + json.dumps(summary, indent=1))
+    print(f"\nCLI fuzz: {n} cases (seed {SEED})\n" + json.dumps(summary, indent=1) + "\nsample messages:\n"
+          + json.dumps(samples, indent=1, ensure_ascii=False))
     assert n >= 300
     assert not findings, "\n".join(map(str, findings))
 
