@@ -91,7 +91,8 @@ def test_set_uses_the_handle_grammar(p3):
 
 @pytest.mark.parametrize("setting, words", [
     ("J", ["NAME=VALUE"]), ("Jx=1", ["'Jx'", "known names"]), ("F0[XX]=1", ["'XX'"]),
-    ("J=heavy", ["not a number", "kg m^2"]), ("J=-1", ["J=-1", "must be > 0"]), ("lmt_coef[FCR]=1", ["lmt_coef[MUSCLE,k]"]),
+    ("J=heavy", ["not a number", "kg m^2"]), ("J=-1", ["J=-1", "must be > 0"]),
+    ("lmt_coef[FCR]=1", ["lmt_coef[MUSCLE,k]"]),
 ])
 def test_bad_settings_name_the_flag(p3, setting, words):
     with pytest.raises(ValueError) as e:

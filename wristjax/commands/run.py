@@ -70,7 +70,8 @@ def register(sub) -> None:
                        description="Run the main job: " + "; ".join(n for n, _, d in STAGES if d)
                        + " (add the slower stages with --all or --only).")
     add_shared_options(p, "results", "results folder (one subfolder per stage)")
-    p.add_argument("--only", default=None, help="comma-separated subset of stages: " + ", ".join(n for n, _, _ in STAGES))
+    p.add_argument("--only", default=None,
+                   help="comma-separated subset of stages: " + ", ".join(n for n, _, _ in STAGES))
     p.add_argument("--all", action="store_true",
                    help="also run the stages that are off by default: "
                         + ", ".join(n for n, _, d in STAGES if not d))

@@ -6,7 +6,6 @@ import argparse
 import inspect
 import math
 import sys
-from pathlib import Path
 
 import numpy as np
 
