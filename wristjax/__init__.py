@@ -10,14 +10,15 @@ CPU backend in batches of >= 4,096, :mod:`wristjax.backend`).
 Layout (imports run downward only):
 
 * ``physics/`` - one module per physical piece (joint, geometry, curves, activation, FES, muscle);
-* ``params``, ``inputs``, ``model`` (state, right-hand side, variants), ``solvers``;
+* ``params`` (and ``params_io``: full or partial parameter files, ``NAME=VALUE`` overrides), ``inputs``,
+  ``model`` (state, right-hand side, variants), ``solvers``;
 * ``trajectory``, ``reduced``, ``simulate`` - dynamics;
 * ``statics/`` - release equilibrium, stiffness, maps, the zero-torque curve C0;
 * ``signal`` - harmonic fit, RMS, dominant frequency, detrend, band-pass;
 * ``tremor/`` - tremor drives, metrics and studies (Fig. 5, attenuation maps);
 * ``data/`` - recordings, protocols, raw IMU traces and tremor episodes; ``handles`` - parameter names;
 * ``inference/`` - fitting and uncertainty; ``sensitivity/`` - local, Sobol, Fisher;
-* ``sweeps``, ``io``, ``progress``, ``backend``, ``cli`` and ``commands/`` - orchestration.
+* ``sweeps``, ``io``, ``progress``, ``provenance``, ``backend``, ``cli`` and ``commands/`` - orchestration.
 """
 
 from . import physics, signal, solvers  # noqa: F401
