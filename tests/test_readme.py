@@ -3,8 +3,10 @@
 Every fenced ```python block of README.md is executed in a fresh namespace after the setup of the
 README's first block (x64 on, ``import wristjax as wj``, ``params = wj.default_params()``, ``inputs``),
 in a scratch folder where ``tests/``, ``sweeps/`` and ``../shared`` resolve as from the repository root.
-Executing a block compiles the model (20 s to minutes on a 2-core CPU), so execution is in the slow set;
-the default run checks that every block parses and that every ``wj.NAME`` it uses exists.
+Executing a block compiles the model, so execution is in the slow set (every block takes > 20 s: measured
+on the loaded 2-core CPU, 7 blocks in 30 min: first block 59 s, vmap recipe 23 s, maps 165 s, tremor
+215 s, impedance 603 s, IMU episodes 50 s, sensitivity 685 s); the default run checks that every block
+parses and that every ``wj.NAME`` it uses exists.
 """
 
 from __future__ import annotations
