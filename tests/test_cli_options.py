@@ -1,6 +1,7 @@
 """The CLI as one tool (issue 16): shared options in any position, params command, provenance, --truth layouts."""
 
 import json
+import subprocess
 import tomllib
 from pathlib import Path
 
@@ -9,8 +10,10 @@ import numpy as np
 import pytest
 
 import wristjax as wj
+from wristjax import provenance as prov
 from wristjax.cli import main
 from wristjax.commands import fit as fit_cmd
+from wristjax.commands import sweep as sweep_cmd
 from wristjax.commands import tremor as tremor_cmd
 from wristjax.commands._truth import read_truth, truth_values
 
@@ -119,3 +122,37 @@ def test_truth_json_of_the_shipped_layout(p3):
 
 def read_truth_flat(d):
     return {"_layout": "flat", "values": d, "path": "x.json"}
+
+
+def test_sweep_takes_params_muscles_and_set(tmp_path, monkeypatch):
+    """sweep FILE: --params/--muscles replace the file's parameter set, [overrides] apply, then --set wins."""
+    seen = {}
+
+    def fake_run_sweep(spec, out, *, params=None, max_chunks=None):
+        seen["params"], seen["overrides"] = params, spec.overrides
+        return {"complete": False}
+
+    monkeypatch.setattr(sweep_cmd, "run_sweep", fake_run_sweep)
+    f = tmp_path / "s.toml"
+    f.write_text("[sweep]\nn = 3\n[overrides]\nk_rfs = 5.0\nJ = 0.003\n")
+    assert main(["sweep", str(f), "--muscles", "FCR,ECU", "--set", "J=0.004", "--out", str(tmp_path / "o")]) == 0
+    p = seen["params"]
+    assert p.names == ("FCR", "ECU") and float(p.joint.J) == 0.004 and np.all(np.asarray(p.muscles.k_rfs) == 5.0)
+    assert seen["overrides"] == {}  # applied once, here (so --set wins)
+    assert (tmp_path / "o" / "provenance.json").exists()
+    assert main(["sweep", str(f), "--out", str(tmp_path / "o2")]) == 0
+    assert seen["params"] is None and seen["overrides"] == {"k_rfs": 5.0, "J": 0.003}
+
+
+def test_provenance_without_git(tmp_path, monkeypatch):
+    def no_git(*a, **k):
+        raise FileNotFoundError("git")
+
+    prov.git_commit.cache_clear()
+    monkeypatch.setattr(subprocess, "run", no_git)
+    try:
+        path = prov.write_provenance(tmp_path, command_line=["wristjax", "params"])
+        d = json.loads(path.read_text())
+        assert d["git_commit"] is None and d["command_line"] == "wristjax params" and d["params_file"] is None
+    finally:
+        prov.git_commit.cache_clear()
