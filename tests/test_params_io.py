@@ -117,3 +117,13 @@ def test_fitted_fields_are_labelled(p3, tmp_path):
     assert f0[0].endswith("FITTED") and f0[1].endswith("EXACT") and f0[2].endswith("EXACT")
     wj.save_params(p3, tmp_path / "p.toml", fitted=["J"])
     assert _leaves_equal(wj.load_params(tmp_path / "p.toml"), p3)
+
+
+def test_changed_values_are_marked(p3):
+    """A value that is not the library default (a --set, an edited file) does not keep a bare EXACT label."""
+    lines = params_toml(apply_settings(p3, ["J=0.004", "F0[ECRL]=300"])).splitlines()
+    j = next(ln for ln in lines if ln.startswith("J ="))
+    assert j.endswith("EXACT default, CHANGED (default 0.0029)")
+    f0 = [ln for ln in lines if ln.startswith("F0 =")]
+    assert f0[0].endswith("# N, EXACT") and "CHANGED (default 337.3)" in f0[1]
+    assert not any("CHANGED" in ln for ln in params_toml(p3).splitlines() if not ln.startswith("#"))

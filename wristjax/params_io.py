@@ -79,8 +79,14 @@ def _fmt(v) -> str:
     return repr(float(v))
 
 
-def _label(name: str, fitted: set) -> str:
-    return "FITTED" if name in fitted else _ROW[name]["confidence"]
+def _label(name: str, fitted: set, value, default) -> str:
+    """FITTED, or the table confidence, marked CHANGED where the value is not the library default."""
+    if name in fitted:
+        return "FITTED"
+    conf = _ROW[name]["confidence"]
+    if default is None or np.allclose(np.asarray(value, float), np.asarray(default, float), rtol=1e-6, atol=0.0):
+        return conf
+    return f"{conf} default, CHANGED (default {_fmt(np.asarray(default, float))})"
 
 
 def save_params(params: Params, path, *, fitted: Iterable[str] = ()) -> None:
@@ -105,7 +111,9 @@ def params_toml(params: Params, *, fitted: Iterable[str] = ()) -> str:
     Layout: a ``[meta]`` table with the muscle list, ``[joint]`` with the joint scalars,
     one ``[muscles.NAME]`` table per muscle; each value is followed by a comment giving
     its unit and confidence label (EXACT / RECON / RECALLED / ASSUMED, or FITTED for the
-    handles listed in ``fitted``).  Round-trips exactly through :func:`load_params`.
+    handles listed in ``fitted``); a value that is not the library default (a ``--set``, an
+    edited file) says ``CHANGED`` and gives the default.  Round-trips exactly through
+    :func:`load_params`.
 
     Args:
         params: an unbatched :class:`~wristjax.params.Params`.
@@ -121,7 +129,8 @@ def params_toml(params: Params, *, fitted: Iterable[str] = ()) -> str:
     lines = [
         "# wristjax parameter file (SI units; curve shapes in Winters normalised units).",
         "# Symbols follow Bó et al. and ../shared/MODEL.md §8; comments give unit and confidence",
-        "# (FITTED: estimated by wristjax fit, see report.md beside this file).",
+        "# (FITTED: estimated by wristjax fit, see report.md beside this file; CHANGED: not the library default,",
+        "# so the confidence label describes the default, not this value).",
         "",
         "[meta]",
         f"format = \"{FORMAT}\"",
@@ -130,17 +139,19 @@ def params_toml(params: Params, *, fitted: Iterable[str] = ()) -> str:
         "[joint]",
     ]
     for k in JOINT_FIELDS:
-        lines.append(f"{k} = {_fmt(np.asarray(getattr(jp, k)))}  # {_ROW[k]['unit']}, {_label(k, fit_all)}")
+        v = np.asarray(getattr(jp, k))
+        lines.append(f"{k} = {_fmt(v)}  # {_ROW[k]['unit']}, {_label(k, fit_all, v, _ROW[k]['default'])}")
     for i, name in enumerate(mp.names):
         lines += ["", f"[muscles.{name}]",
                   f"role = \"{mp.roles[i]}\"  # flexor -> FES channel 0 (e_af), extensor -> channel 1 (e_ae)",
                   f"channel = {mp.channels[i]}"]
         mine = fit_all | {f for f, m in fit_one if m == name}
+        lib = _library_muscle(name) if name in MUSCLES else {}
         for k in MUSCLE_FIELDS:
             v = np.asarray(getattr(mp, k))
             if v.ndim != (2 if k == "lmt_coef" else 1):
                 raise ValueError(f"save_params expects an unbatched Params; field {k} has shape {v.shape}")
-            lines.append(f"{k} = {_fmt(v[i])}  # {_ROW[k]['unit']}, {_label(k, mine)}")
+            lines.append(f"{k} = {_fmt(v[i])}  # {_ROW[k]['unit']}, {_label(k, mine, v[i], lib.get(k))}")
     return "\n".join(lines) + "\n"
 
 
