@@ -16,13 +16,13 @@ import numpy as np
 
 import wristjax as wj
 
+from ..handles import split_handle
 from ..inference import fit, save_fit
 from ..inference.problem import parse_free
 from ..io import save_figure
-from ..trajectory import DEFAULT_DT
-from ..handles import split_handle
 from ..params import JOINT_FIELDS, MUSCLE_FIELDS
 from ..params_io import save_params
+from ..trajectory import DEFAULT_DT
 from ._common import add_shared_options, check_int, check_positive, load_params_from_args, progress, start_output
 from ._truth import read_truth, truth_values
 

@@ -11,8 +11,8 @@ import numpy as np
 
 import wristjax as wj
 
-from ..plotting import VARIANT_STYLES
 from ..io import TRAJECTORY_CSV_UNITS, save_figure, trajectory_arrays, write_csv, write_json, write_npz
+from ..plotting import VARIANT_STYLES
 from ..trajectory import DEFAULT_DT
 from ._common import add_shared_options, check_positive, load_params_from_args, progress, start_output
 

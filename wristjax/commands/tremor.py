@@ -29,8 +29,8 @@ import numpy as np
 import wristjax as wj
 
 from .. import tremor as T
-from ..plotting import VARIANT_MARKERS, VARIANT_STYLES
 from ..io import TRAJECTORY_CSV_UNITS, read_toml, save_figure, trajectory_arrays, write_csv, write_json, write_npz
+from ..plotting import VARIANT_MARKERS, VARIANT_STYLES
 from ._common import add_shared_options, load_params_from_args, progress, start_output
 
 DEFAULT_CONFIG = {
