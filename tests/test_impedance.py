@@ -67,6 +67,24 @@ def test_static_limit_equals_existing_stiffness(p3, coact, lin_full, lin_simp, v
     np.testing.assert_allclose(d["stiffness_muscle"][:, 1], k["k_c"], rtol=1e-5)  # continuous at 0
 
 
+def test_static_limit_at_the_taut_spindle_kink(p3, curve):
+    """At u_c0 <= 0.05 the defaults put ECRB's spindle taut with its reflex firing while the other two
+    rest exactly at the slack threshold l_if = 1 and the CE velocities at the force-velocity kink.
+    The averaged Jacobian then misses the static stiffness (by ~1e-3 relative: its one-sided rows are
+    not proportional), but the kink-exact small-signal response (harmonic balance) tends to k_total
+    as f -> 0, and the static moment itself is differentiable there (central FD = implicit)."""
+    u = jnp.array([0.0, 0.03])
+    ef, ee = wj.f0(curve, u)
+    lin = L.linearise(p3, ef, ee, variant="full")
+    fd = wj.solve_equilibrium(p3, ef, ee, variant="full", stiffness_method="fd", fd_step=1e-5)
+    np.testing.assert_allclose(np.asarray(fd.k_total), np.asarray(lin.k_static), rtol=1e-7)
+    hb = L.describing_response(p3, lin, jnp.array([1e-3]), variant="full")
+    z_hb = 1.0 / np.abs(np.asarray(hb["theta"])[:, 0])
+    np.testing.assert_allclose(z_hb, np.asarray(lin.k_static), rtol=2e-5)
+    z_lin = 1.0 / np.real(np.asarray(L.frequency_response(lin, jnp.array([0.0]))["theta"])[:, 0])
+    assert np.all(np.abs(z_lin / np.asarray(lin.k_static) - 1) > 1e-4)  # the averaged Jacobian's known miss
+
+
 def test_reduced_variant_is_the_spring_k_c(p3, coact):
     """The reduced model's impedance is J s² + b_p s + k_p' + k_c exactly (eqs. (13)-(14))."""
     kc = np.array([0.7, 1.1, 2.0])

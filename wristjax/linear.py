@@ -522,22 +522,46 @@ def _hb_one(params, lin, e_a, u_h, f, core, n_harm, n_iter):
         Nu = (gt - g0[None, :]) / HB_STEP - xt @ lin.G.T
         return to_freq(Nx), to_freq(Nu)
 
-    def solve(Nx, Nu):
-        rhs_k = lin.b[None, :] * U[:, None] + Nx + (Ek * Nu) @ lin.B_d.T
+    def solve(Nx, Nu, forced=True):
+        rhs_k = Nx + (Ek * Nu) @ lin.B_d.T
+        if forced:
+            rhs_k = rhs_k + lin.b[None, :] * U[:, None]
         return jnp.einsum("kij,kj->ki", Hk, rhs_k)
 
-    X = solve(jnp.zeros((K + 1, n), Hk.dtype), jnp.zeros((K + 1, M), Hk.dtype))
+    shape = (K + 1, n)
 
-    def step(X, _):
-        Xn = solve(*remainder(X))
+    def pack(X):
+        return jnp.concatenate([jnp.real(X).ravel(), jnp.imag(X).ravel()])
+
+    def unpack(z):
+        return (z[:z.size // 2] + 1j * z[z.size // 2:]).reshape(shape)
+
+    def newton(X, _):
+        # Newton on X = G(X) := solve(remainder(X)).  N is piecewise linear in X (h -> 0), so its
+        # derivative is the model's Jacobian at each time sample: (I - G') δ = G(X) - X with
+        # G' δ = solve(to_freq(J(t) δx(t) - A0 δx(t)), ...), assembled column by column (vmap).
+        xt = to_time(X)
+        Jf, Jg = jax.vmap(jax.jacfwd(rhs))(x0[None, :] + HB_STEP * xt)  # (Nt, n, n), (Nt, M, n)
+
+        def dG(z):
+            dxt = to_time(unpack(z))
+            dNx = to_freq(jnp.einsum("tij,tj->ti", Jf, dxt) - dxt @ lin.A0.T)
+            dNu = to_freq(jnp.einsum("tij,tj->ti", Jg, dxt) - dxt @ lin.G.T)
+            return pack(solve(dNx, dNu, forced=False))
+
+        eye = jnp.eye(2 * (K + 1) * n, dtype=x0.dtype)
+        Jm = eye - jax.vmap(dG, out_axes=1)(eye)
+        r = pack(solve(*remainder(X)) - X)
+        Xn = X + unpack(jnp.linalg.solve(Jm, r))
         return Xn, jnp.max(jnp.abs(Xn - X)) / jnp.max(jnp.abs(Xn))
 
-    X, change = jax.lax.scan(step, X, None, length=n_iter)
+    X = solve(jnp.zeros((K + 1, n), Hk.dtype), jnp.zeros((K + 1, M), Hk.dtype))
+    X, change = jax.lax.scan(newton, X, None, length=n_iter)
     return 1j * X[1, 0], 1j * X[1, 1], change[-1]
 
 
 def describing_response(params: Params, lin: LinearSystem, frequencies, *, variant: str = "full", u_h=None,
-                        n_harmonics: int = 16, n_iter: int = 30) -> dict:
+                        n_harmonics: int = 8, n_iter: int = 6) -> dict:
     """Small-signal fundamental response M_e -> θ, ω including the kinks (harmonic balance).
 
     At rest the model sits on kinks (module docstring), so its small-signal response is
@@ -546,17 +570,20 @@ def describing_response(params: Params, lin: LinearSystem, frequencies, *, varia
     exactly in the limit A -> 0: the periodic solution of the piecewise-linear limit
     F(δx) = (f(x* + h δx) - f(x*))/h (the model's own right-hand side, h = ``HB_STEP``; the
     reflex likewise, with its delays exact in the frequency domain) by harmonic balance with
-    ``n_harmonics`` harmonics on 4 × ``n_harmonics`` samples per period, iterating
-    X_k = Δ(jkω)^{-1}(b U_k + N_k(X)) with N the remainder F - A0 δx.
+    ``n_harmonics`` harmonics on 4 × ``n_harmonics`` samples per period: the fixed point
+    X_k = Δ(jkω)^{-1}(b U_k + N_k(X)) (N the remainder F - A0 δx) solved by Newton's method, the
+    Jacobian of N from the model's Jacobian at each time sample.  (The plain fixed-point iteration
+    diverges where the rest state has an active, delayed stretch reflex: u_c0 < 0.08 with the
+    defaults.)
 
     Args:
         params: unbatched :class:`~wristjax.params.Params`; lin: from :func:`linearise`
             (batch ``B``) with the same ``variant`` and ``u_h``; frequencies: (F,) [Hz] (> 0).
-        n_harmonics, n_iter: static ints.
+        n_harmonics, n_iter: static ints (harmonics, Newton steps).
 
     Returns:
         dict with ``theta``, ``omega`` (complex ``B + (F,)``, as in :func:`frequency_response`)
-        and ``change`` (``B + (F,)``: relative change of the last iteration; converged when small).
+        and ``change`` (``B + (F,)``: relative size of the last Newton step; converged when small).
     """
     check_variant(variant, LINEAR_VARIANTS)
     if not isinstance(frequencies, jax.core.Tracer):
