@@ -117,4 +117,6 @@ from .impedance import (  # noqa: E402
     stability_map,
 )
 
+from .prescription import Prescription, prescribe  # noqa: E402  FES prescription (issue 14)
+
 __version__ = "0.1.0"

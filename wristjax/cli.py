@@ -21,7 +21,7 @@ import jax
 from .backend import use_exact_cpu_fusions
 from .progress import enable_console
 
-COMMANDS = ("run", "simulate", "sweep", "tremor", "fit", "impedance")
+COMMANDS = ("run", "simulate", "sweep", "tremor", "fit", "impedance", "imu", "prescribe")
 
 
 def _version() -> str:

@@ -1,0 +1,239 @@
+"""``wristjax prescribe RECORDING --out DIR``: from a tremor trace to an FES co-contraction prescription.
+
+RECORDING is a wristjax recording (``format: wristjax-recording-1`` CSV, or NPZ) or a raw IMU CSV
+(read with :func:`wristjax.load_imu`; its options are flags, as for ``wristjax imu``).  Steps:
+the flexion rate -> tremor episodes (:func:`wristjax.detect_episodes`) -> the patient's model
+and tremor drive (:func:`identify`) -> :func:`wristjax.prescription.prescribe`.  Writes into
+``--out``: ``summary.json`` (``episodes``, ``fit``, ``prescription``, ``assumptions``, ...),
+``prescription.png`` (predicted reduction vs u_c0 with its band and the chosen point),
+``spectrum.png`` (measured rate PSD in the episodes vs the model's prediction) and
+``episodes.png`` (spectrogram with the episodes marked).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from ..data import load_recording
+from ..data.recordings import FORMAT
+from ..impedance import impedance_at
+from ..inference import fit
+from ..io import save_figure, write_json
+from ..plotting import plot_episodes
+from ..prescription import drive_from_episodes, prescribe
+from ..signal import welch_psd
+from ..tremor.stochastic import drive_psd
+from ._common import add_params_options, load_params_from_args, progress
+from .imu import add_imu_options, axis_summary, episodes_from_args, load_imu_from_args
+
+#: model handles given a relative prior standard error when nothing was fitted (``--prior-se``)
+PRIOR_HANDLES = ("F0", "k_p", "b_p")
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "prescribe",
+        help="tremor trace (recording or raw IMU CSV) -> episodes, drive, FES co-contraction prescription",
+        description="Predict the FES co-contraction on the zero-torque curve C0 (u_c0, e_af, e_ae and the pulse "
+        "amplitude per channel) that reduces the tremor-band angular-rate rms by --target, from the exact "
+        "linearised response of the patient's model to a narrow-band tremor drive, with an uncertainty band.",
+    )
+    p.add_argument("recording", type=Path, help="a wristjax recording (.csv/.npz) or a raw IMU trace (.csv)")
+    p.add_argument("--out", type=Path, default=Path("results/prescribe"), help="output folder (default: %(default)s)")
+    add_params_options(p)
+    p.add_argument("--target", type=float, default=0.5, help="fraction of the tremor-band rate rms to remove "
+                   "(default: %(default)s)")
+    p.add_argument("--pulse-width", type=float, default=250e-6, help="FES pulse width [s] (default: %(default)s)")
+    p.add_argument("--pulse-frequency", type=float, default=40.0, help="FES pulse frequency [Hz] (default: "
+                   "%(default)s)")
+    p.add_argument("--max-amplitude", type=float, default=0.1, help="largest pulse amplitude considered [A] "
+                   "(default: %(default)s)")
+    p.add_argument("--variant", default="full", choices=["full", "simplified"], help="model variant (default: "
+                   "%(default)s)")
+    p.add_argument("--free", default=None, help="recording format only: also fit these parameters (sinusoid fit, "
+                   "LM), e.g. F0,b_p,k_p,tremor_amplitude,tremor_frequency,tremor_phase,bias; their covariance "
+                   "gives the band")
+    p.add_argument("--prior-se", type=float, default=0.2, help="when nothing is fitted: relative standard error "
+                   f"assumed for {', '.join(PRIOR_HANDLES)} of the (default) model (0: none; default: %(default)s)")
+    p.add_argument("--n-samples", type=int, default=32, help="parameter draws of the band (default: %(default)s)")
+    p.add_argument("--n-u", type=int, default=31, help="points along C0 (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the parameter draws (default: %(default)s)")
+    add_imu_options(p)
+    p.set_defaults(func=run)
+
+
+def is_recording(path: Path) -> bool:
+    """True for a wristjax recording (NPZ, or a CSV whose comment block names its format)."""
+    path = Path(path)
+    if path.suffix.lower() == ".npz":
+        return True
+    with open(path, encoding="utf-8", errors="replace") as fh:
+        for line in fh:
+            if not line.startswith("#"):
+                return False
+            if "format" in line and FORMAT in line:
+                return True
+    return False
+
+
+def read_trace(path: Path, args) -> dict:
+    """t [s], flexion rate [rad/s], the recording (or None), axis information and what was assumed."""
+    if is_recording(path):
+        rec = load_recording(path)
+        return dict(t=np.asarray(rec.t), rate=np.asarray(rec.angular_rate), recording=rec,
+                    axis=dict(method="recording", label=rec.metadata.get("sensor_axis", "flexion")),
+                    assumptions=[f"{path.name} is a wristjax recording: its angular_rate column is the flexion rate"])
+    imu = load_imu_from_args(path, args)
+    info = axis_summary(imu)
+    return dict(t=imu.t, rate=imu.rate, recording=None, axis=info,
+                assumptions=[f"flexion-extension rate from the {info['method']} axis ({info['label']}) of the "
+                             f"gyroscope, keeping {info['tremor_power_fraction']:.1%} of the tremor-band power; its "
+                             "sign is arbitrary (a watch cannot tell flexion from extension)"])
+
+
+def identify(params, trace: dict, episodes, args) -> dict:
+    """The patient's model, tremor drive and covariance (the stand-in until the Whittle fit is merged).
+
+    The drive is the spectral-moment estimate :func:`wristjax.prescription.drive_from_episodes`;
+    with ``--free`` on a recording the model is first fitted (sinusoid fit, its covariance used).
+    Returns dict: ``params``, ``drive``, ``covariance`` (names/estimates/cov or None), ``fit``
+    ({name: {estimate, stderr}}), ``assumptions`` (list of str).
+    """
+    notes, table, cov = [], {}, None
+    if args.free and trace["recording"] is not None:
+        res = fit(trace["recording"], params, free=args.free, method="lm", variant=args.variant, progress=progress)
+        params = res.params
+        cov = dict(names=list(res.names), estimates=np.asarray(res.estimates), cov=np.asarray(res.cov))
+        table.update({n: dict(estimate=float(e), stderr=float(s), unit=u)
+                      for n, e, s, u in zip(res.names, res.estimates, res.stderr, res.units, strict=True)})
+        notes.append(f"model fitted to the recording (sinusoid fit, LM, {res.status}, loss {res.loss:.4g}); free: "
+                     f"{', '.join(res.names)}; the other parameters are the given ones")
+    elif args.free:
+        raise ValueError("--free: a raw IMU trace has no FES condition; the model cannot be fitted from it "
+                         "(only the drive is estimated)")
+    else:
+        notes.append("muscle and joint parameters are the given (default) ones: a trace without an FES condition "
+                     "cannot identify them (J, the F0 scales, k_p, b_p and the drive's rms scale together)")
+    drive, info = drive_from_episodes(params, episodes, band=_band_of(episodes), variant=args.variant)
+    notes.append(f"tremor drive by a spectral-moment estimate from the episodes (wristjax.prescription."
+                 f"drive_from_episodes): f0 = the rate's peak {info['peak_frequency_hz']:.3f} Hz, half-width = half "
+                 f"the rate's half-power band {info['half_width_hz']:.3f} Hz, rms such that the unstimulated model's "
+                 f"linear response gives the measured tremor-band rate rms {info['rate_rms_rad_s']:.4g} rad/s; not "
+                 "a likelihood fit")
+    eps = [e for e in episodes.episodes if np.isfinite(e.peak_frequency_hz)]
+    for name, vals, unit in (("f0", [e.peak_frequency_hz for e in eps], "Hz"),
+                             ("half_width", [0.5 * e.bandwidth_hz for e in eps], "Hz")):
+        se = float(np.std(vals, ddof=1) / np.sqrt(len(vals))) if len(vals) >= 2 else None
+        table[name] = dict(estimate=float(getattr(drive, name)), stderr=se, unit=unit)
+    table["rms"] = dict(estimate=float(drive.rms), stderr=None, unit="N m")
+    if cov is None and args.prior_se > 0:
+        names = list(PRIOR_HANDLES) + [n for n in ("f0", "half_width") if table[n]["stderr"]]
+        est = [1.0, float(params.joint.k_p), float(params.joint.b_p)] + [table[n]["estimate"] for n in names[3:]]
+        se = [args.prior_se * abs(v) for v in est[:3]] + [table[n]["stderr"] for n in names[3:]]
+        cov = dict(names=names, estimates=np.asarray(est), cov=np.diag(np.square(se)))
+        notes.append(f"uncertainty band: a prior relative s.e. of {args.prior_se:g} on {', '.join(PRIOR_HANDLES)} "
+                     "(population spread, assumed; not measured) and the episodes' spread of f0 / half-width")
+    return dict(params=params, drive=drive, covariance=cov, fit=table, assumptions=notes, drive_info=info)
+
+
+def _band_of(episodes):
+    return tuple(episodes.settings["band"])
+
+
+def plot_prescription(pres, path):
+    """Predicted reduction vs u_c0 (point estimate, band, target, chosen point) -> ``path``."""
+    import matplotlib  # noqa: PLC0415  (figures only)
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    c = pres.curve
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    if "lo" in c:
+        ax.fill_between(c["band_u_c0"], c["lo"], c["hi"], color="tab:blue", alpha=0.25,
+                        label=f"band over {pres.n_samples} parameter draws")
+    ax.plot(c["u_c0"], c["reduction"], "tab:blue", lw=1.8, label="predicted reduction (point estimate)")
+    ax.axhline(pres.target_reduction, color="k", ls="--", lw=0.8, label=f"target {pres.target_reduction:.0%}")
+    ax.axhline(0.0, color="0.6", lw=0.6)
+    ax.plot([pres.u_c0], [pres.predicted_reduction], "ro", label=f"prescribed u_c0 = {pres.u_c0:.3f} "
+            f"(e_af {pres.e_af:.3f}, e_ae {pres.e_ae:.3f})")
+    ax.set_xlabel("co-contraction level u_c0 on C0")
+    ax.set_ylabel("reduction of tremor-band rate rms")
+    ax.set_title(f"drive f0 {float(pres.drive.f0):.2f} Hz, half-width {float(pres.drive.half_width):.2f} Hz; "
+                 f"band {pres.band[0]:g}-{pres.band[1]:g} Hz", fontsize=9)
+    ax.legend(fontsize=8, loc="lower right")
+    save_figure(fig, path)
+
+
+def plot_spectrum(trace, episodes, params, drive, variant, path):
+    """Measured flexion-rate PSD over the episodes vs the model's |H_ω|² S_drive (unstimulated) -> ``path``."""
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    t, x = trace["t"], trace["rate"]
+    fs = 1.0 / float(np.median(np.diff(t)))
+    psds, fk = [], None
+    for e in episodes.episodes:
+        sel = (t >= e.t_start_s) & (t <= e.t_end_s)
+        fk, P = welch_psd(x[sel] - np.mean(x[sel]), fs, min(episodes.settings["psd_segment"], sel.sum() / fs))
+        psds.append(np.interp(np.linspace(0.5, 15, 300), fk, P))
+    f = np.linspace(0.5, 15.0, 300)
+    H = 2j * np.pi * f * np.asarray(impedance_at(params, 0.0, 0.0, f, variant=variant)["H_theta"])
+    pred = np.abs(H) ** 2 * np.asarray(drive_psd(drive, f))
+    fig, ax = plt.subplots(figsize=(7, 4))
+    if psds:
+        ax.semilogy(f, np.mean(psds, 0), "k", lw=1, label=f"measured, mean over {len(psds)} episode(s)")
+    ax.semilogy(f, pred, "r", lw=1.2, label="model |H_ω|² S_drive (no FES)")
+    ax.set_xlabel("f [Hz]")
+    ax.set_ylabel("rate PSD [(rad/s)²/Hz]")
+    ax.legend(fontsize=8)
+    save_figure(fig, path)
+
+
+def run(args: argparse.Namespace) -> int:
+    params = load_params_from_args(args)
+    trace = read_trace(args.recording, args)
+    progress(f"read {args.recording}: {trace['t'].size} samples; detecting tremor episodes")
+    episodes = episodes_from_args(trace["t"], trace["rate"], args)
+    if not episodes.episodes:
+        raise ValueError(f"{args.recording}: no tremor episode detected (band {args.band} Hz, ratio threshold "
+                         f"{args.ratio_threshold}, min duration {args.min_duration} s); nothing to prescribe")
+    progress(f"{len(episodes.episodes)} episode(s); identifying the tremor drive")
+    ident = identify(params, trace, episodes, args)
+    progress("prescription: linearised response along C0 (the first call compiles)")
+    pres = prescribe(ident["params"], ident["drive"], covariance=ident["covariance"], target_reduction=args.target,
+                     pulse_width=args.pulse_width, pulse_frequency=args.pulse_frequency, band=_band_of(episodes),
+                     n_u=args.n_u, n_samples=args.n_samples, key=jax.random.PRNGKey(args.seed), variant=args.variant,
+                     max_amplitude=args.max_amplitude)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    plot_prescription(pres, out / "prescription.png")
+    plot_spectrum(trace, episodes, ident["params"], ident["drive"], args.variant, out / "spectrum.png")
+    plot_episodes(episodes, trace["t"], trace["rate"], title=f"{args.recording.name}", path=out / "episodes.png")
+    summary = dict(
+        source=str(args.recording), axis=trace["axis"],
+        episodes=[dict(t_start_s=e.t_start_s, t_end_s=e.t_end_s, peak_frequency_hz=e.peak_frequency_hz,
+                       rms_rad_s=e.rms_rad_s, bandwidth_hz=e.bandwidth_hz) for e in episodes.episodes],
+        fit=ident["fit"], drive_estimate=ident["drive_info"], prescription=pres.to_dict(),
+        assumptions=trace["assumptions"] + ident["assumptions"] + pres.assumptions, warnings=pres.warnings,
+        curve={k: np.asarray(v).tolist() for k, v in pres.curve.items()},
+        figures=["prescription.png", "spectrum.png", "episodes.png"])
+    write_json(out / "summary.json", summary)
+    lo_hi = pres.predicted_reduction_interval
+    print(f"prescription: u_c0 = {pres.u_c0:.3f} (e_af {pres.e_af:.3f}, e_ae {pres.e_ae:.3f}); pulses "
+          f"{pres.pulse_amplitude[0] * 1e3:.2f} mA (flexor), {pres.pulse_amplitude[1] * 1e3:.2f} mA (extensor) at "
+          f"{pres.pulse_width * 1e6:g} µs, {pres.pulse_frequency:g} Hz; predicted reduction "
+          f"{pres.predicted_reduction:.1%}" + (f" (interval {lo_hi[0]:.1%} - {lo_hi[1]:.1%})" if lo_hi else ""))
+    for w in pres.warnings:
+        print(f"warning: {w}")
+    progress(f"wrote summary.json, prescription.png, spectrum.png, episodes.png to {out}/")
+    return 0
+
+
+__all__ = ["register", "run", "identify", "is_recording", "read_trace", "plot_prescription", "plot_spectrum"]
