@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 import warnings
@@ -18,8 +19,9 @@ from . import lm
 from .problem import FitProblem, make_problem
 from .result import FitResult
 from .uncertainty import IdentifiabilityWarning, uncertainty
+from .varpro import linear_drive_start
 
-__all__ = ["fit"]
+__all__ = ["fit", "varpro_start"]
 
 
 def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds: dict | None = None,
@@ -28,7 +30,8 @@ def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds
         key=None, sigma_rate: float = 0.02, sigma_angle: float = 0.005, grad_mode: str = "auto",
         ftol: float = 1e-10, se_tol: float = 0.01, max_step: float = 0.5, rcond: float = 1e-3,
         divergence_factor: float = 1e6, max_frequency: float = 200.0,
-        progress: Progress | bool | None = None, problem: FitProblem | None = None) -> FitResult:
+        drive_start: str = "varpro", progress: Progress | bool | None = None,
+        problem: FitProblem | None = None) -> FitResult:
     """Fit free model and drive parameters to one or several recordings.
 
     Args:
@@ -69,6 +72,13 @@ def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds
         rcond: relative singular value below which a combination counts as not identifiable.
         divergence_factor: a loss this many times the best so far counts as divergence.
         max_frequency: bound on FES pulse frequencies [Hz] (see :func:`wristjax.simulate`).
+        drive_start: how the free sinusoidal drive starts when ``tremor_amplitude`` is free:
+            "varpro" (default): frequency, amplitude, phase (and bias / drift, where free)
+            from :func:`~wristjax.inference.varpro.linear_drive_start` at the starting model
+            parameters (a linear harmonic fit at the refined spectral peak; names given in
+            ``drive0`` or ``start`` keep their values); "given": ``drive0`` / ``start`` and the
+            documented defaults as they are.  Where variable projection cannot run (a sampling
+            interval ``dt`` does not divide) the given start is used with a ``RuntimeWarning``.
         progress: callable(message) receiving a line at the first, every 10th and the last step
             (default :func:`wristjax.progress.report`; ``False``: silent).
         problem: a prebuilt :class:`FitProblem` (reuses its compiled functions).
@@ -83,6 +93,8 @@ def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds
     t_start = time.time()
     log = reporter(progress)
     _check_options(method, grad_mode, n_restarts, max_step, se_tol, learning_rate)
+    if drive_start not in ("varpro", "given"):
+        raise ValueError(f"drive_start must be 'varpro' or 'given', got {drive_start!r}")
     n_steps = {"adam": 300, "lbfgs": 100, "lm": 50}[method] if n_steps is None else n_steps
     if not (isinstance(n_steps, int) and n_steps >= 1):
         raise ValueError(f"n_steps must be an int >= 1, got {n_steps!r}")
@@ -91,6 +103,9 @@ def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds
                                    max_frequency=max_frequency)
     if grad_mode == "auto":
         grad_mode = "forward" if len(prob.spec) <= 16 else "reverse"
+    if drive_start == "varpro":
+        keep = set(drive0 or {}) | set(start or {}) if problem is None else set()
+        prob = varpro_start(prob, keep=keep, log=log)
     Z = _starts(prob, n_restarts, restart_spread, jax.random.PRNGKey(0) if key is None else key)
     if method == "lm":
         run = _run_lm(prob, Z, n_steps, max_step=max_step, se_tol=se_tol, ftol=ftol, log=log)
@@ -99,6 +114,62 @@ def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds
                          ftol=ftol, divergence_factor=divergence_factor, log=log)
     return _result(prob, Z, run, method=method, grad_mode=grad_mode, rcond=rcond, n_steps=n_steps,
                    t_start=t_start)
+
+
+#: drive fields that :func:`linear_drive_start` provides a start for
+_VARPRO_FIELDS = ("tremor_amplitude", "tremor_frequency", "tremor_phase", "bias", "drift")
+
+
+def varpro_start(prob: FitProblem, *, keep=(), log=None) -> FitProblem:
+    """``prob`` with the starts of its free drive parameters from variable projection.
+
+    Applies when ``tremor_amplitude`` (or a per-recording ``tremor_amplitude@k``) is free: the
+    starting model parameters (``prob.z0``) go to
+    :func:`~wristjax.inference.varpro.linear_drive_start`, whose per-recording frequency [Hz],
+    amplitude [N·m], phase [rad], bias [rad/s] (and drift [rad/s²] where ``drift`` is free)
+    replace the starts of the free drive parameters, except names (or their base field) in
+    ``keep``.  A shared drive name (no ``@k``) takes recording 0's value.  It is kept only where it
+    fits every recording's rate better than the documented default drive start (the model's own
+    mean-square residual, not its linearisation); otherwise ``prob`` is returned.  The residual
+    functions (and their compiled steps) are shared with ``prob``; only the start changes.
+
+    Returns:
+        a :class:`FitProblem` (``prob`` itself when nothing applies).
+    """
+    spec = prob.spec
+    if not any(fp.kind == "drive" and fp.field == "tremor_amplitude" for fp in spec):
+        return prob
+    todo = [i for i, fp in enumerate(spec) if fp.kind == "drive" and fp.field in _VARPRO_FIELDS
+            and fp.name not in keep and fp.field not in keep]
+    if not todo:
+        return prob
+    params_start, _ = prob.unpack(prob.z0)
+    fit_drift = any(fp.kind == "drive" and fp.field == "drift" for fp in spec)
+    try:
+        vp = linear_drive_start(prob.recordings, params_start, variant=prob.static["variant"], dt=prob.static["dt"],
+                                fit_drift=fit_drift)
+    except ValueError as e:
+        warnings.warn(f"wristjax.fit: no variable-projection drive start ({e}); using the given start",
+                      RuntimeWarning, stacklevel=3)
+        return prob
+    if not all(m < m0 for m, m0 in zip(vp["ms"], vp["ms_default"], strict=True)):
+        if log is not None:
+            log(f"drive start: variable projection's start fits the rate worse than the given start (mean-square "
+                f"residual {vp['ms']} vs {vp['ms_default']} (rad/s)^2); keeping the given start")
+        return prob
+    d = vp["drive0"]
+    new = list(spec)
+    for i in todo:
+        fp = spec[i]
+        v = float(d[fp.field][0 if fp.index is None else fp.index])
+        if fp.transform == "log" and not v > 0:
+            continue
+        if fp.transform == "logit" and not fp.lo < v < fp.hi:
+            continue
+        new[i] = dataclasses.replace(fp, start=v)
+    if log is not None:
+        log("drive start (variable projection): " + ", ".join(f"{new[i].name} = {new[i].start:.5g}" for i in todo))
+    return dataclasses.replace(prob, spec=new)
 
 
 def _check_options(method, grad_mode, n_restarts, max_step, se_tol, learning_rate):

@@ -20,9 +20,9 @@ given f and the starting muscle/joint parameters,
 The result is a ``drive0`` dict for :func:`wristjax.inference.fit` (``tremor_amplitude``,
 ``tremor_frequency``, ``tremor_phase``, ``bias``, ``drift``), one value per recording.
 A prototype: one recording at a time (a Python loop over recordings and grid
-frequencies, one compiled program reused), not yet wired into ``fit``; the convergence
-study of issue 14 item 5 (19 of 20 seeded Fig. 3-type recordings to the noise floor)
-is not done here.
+frequencies, one compiled program reused).  :func:`wristjax.fit` uses it by default
+(``drive_start="varpro"``, :func:`wristjax.inference.fitting.varpro_start`); the convergence
+study is ``benchmarks/fit_convergence_study.py``.
 """
 
 from __future__ import annotations
@@ -81,18 +81,37 @@ def _project(w, s, c, t, y, a0, b0, fit_drift):
     return a0 + coef[0], b0 + coef[1], coef[2], coef[3] if fit_drift else 0.0, float(np.mean(r**2))
 
 
-def _solve(fn, t, y, f, n_iter, fit_drift):
-    """``n_iter`` linearise-and-project passes at frequency f -> (f, a, b, bias, drift, ms)."""
-    a = b = 0.0
+def _solve(fn, t, y, f, n_iter, fit_drift, a0):
+    """``n_iter`` linearise-and-project passes at frequency f from (a, b) = (a0, 0) -> (f, a, b, bias, drift, ms).
+
+    The first pass linearises about a non-zero moment a0: at a = b = 0 the full model rests exactly
+    on its kinks (force-velocity at v = 0, the activation rate at e = a) and the forward-mode
+    tangents there are meaningless (~1e35).  A pass whose tangents or solution are not finite
+    stops the iteration at the previous solution.
+    """
+    a, b = a0, 0.0
+    best = (f, a, b, 0.0, 0.0, math.inf)
     for _ in range(n_iter):
         w, s, c = (np.asarray(v) for v in fn(jnp.asarray(f), jnp.asarray(a), jnp.asarray(b)))
+        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(s)) and np.all(np.isfinite(c))):
+            break
         a, b, bias, drift, ms = _project(w, s, c, t, y, a, b, fit_drift)
-    return (f, a, b, bias, drift, ms)
+        if not all(math.isfinite(v) for v in (a, b, bias, drift, ms)):
+            break
+        best = (f, a, b, bias, drift, ms)
+    return best
+
+
+def _actual_ms(fn, t, y, f, a, b, bias, drift):
+    """Mean-square rate residual of the model itself (not its linearisation) at a drive start."""
+    w = np.asarray(fn(jnp.asarray(f), jnp.asarray(a), jnp.asarray(b))[0])
+    ms = float(np.mean((y - w - bias - drift * t) ** 2))
+    return ms if math.isfinite(ms) else math.inf
 
 
 def linear_drive_start(recordings, params0, *, variant: str = "full", dt: float = 2e-4, n_grid: int = 5,
                        n_iter: int = 2, n_refine: int = 3, f_min: float = 1.0, f_max: float = 20.0,
-                       fit_drift: bool = False) -> dict:
+                       fit_drift: bool = False, amplitude0: float = 0.05) -> dict:
     """Starting drive parameters for the sinusoid fit by variable projection (module docstring).
 
     Args:
@@ -107,13 +126,17 @@ def linear_drive_start(recordings, params0, *, variant: str = "full", dt: float 
         f_min, f_max: band of the spectral-peak search [Hz].
         fit_drift: include a linear bias drift in the projection (only when the fit
             frees ``drift`` too; otherwise the fit would hold a wrong drift fixed).
+        amplitude0: the moment amplitude [N·m] the first pass linearises about (the fit's
+            documented default start of ``tremor_amplitude``).
 
     Returns:
         dict with ``drive0`` (``{tremor_amplitude [N·m], tremor_frequency [Hz],
         tremor_phase [rad], bias [rad/s], drift [rad/s²]}``, lists of one value per
         recording, for ``fit(drive0=...)``), ``projected_ms`` (per recording: the
-        projected mean-square residual [(rad/s)²] at each grid frequency) and
-        ``frequencies`` (the grids [Hz]).
+        projected mean-square residual [(rad/s)²] at each grid frequency),
+        ``frequencies`` (the grids [Hz]), ``ms`` (per recording: the model's own mean-square
+        rate residual at the returned start) and ``ms_default`` (the same at the documented
+        default start: spectral peak, ``amplitude0``, phase 0, bias 0).
     """
     recs = [recordings] if isinstance(recordings, Recording) else list(recordings)
     if not recs or not all(isinstance(r, Recording) for r in recs):
@@ -122,15 +145,17 @@ def linear_drive_start(recordings, params0, *, variant: str = "full", dt: float 
         raise ValueError(f"n_grid must be an odd int >= 1, got {n_grid!r}")
     if not (isinstance(n_iter, int) and n_iter >= 1):
         raise ValueError(f"n_iter must be an int >= 1, got {n_iter!r}")
+    if not (isinstance(amplitude0, (int, float)) and math.isfinite(amplitude0) and amplitude0 > 0):
+        raise ValueError(f"amplitude0 must be a positive moment in N·m, got {amplitude0!r}")
     out = {k: [] for k in ("tremor_amplitude", "tremor_frequency", "tremor_phase", "bias", "drift")}
-    grids, scores = [], []
+    grids, scores, ms_out, ms_def = [], [], [], []
     for rec in recs:
         fn, t = _rate_and_tangents(params0, rec, variant=variant, dt=dt)
         y = np.asarray(rec.angular_rate, float)
         f_pk = float(dominant_frequency(y, sampling_rate=float(rec.sampling_rate), f_min=f_min, f_max=f_max, pad=8))
         half = (n_grid - 1) // 2
         grid = f_pk + np.arange(-half, half + 1) / max(rec.duration, 1e-9) / max(half, 1)
-        sols = [_solve(fn, t, y, f, n_iter, fit_drift) for f in grid]
+        sols = [_solve(fn, t, y, f, n_iter, fit_drift, amplitude0) for f in grid]
         ms_grid = [sl[-1] for sl in sols]
         k = int(np.argmin(ms_grid))
         best = sols[k]
@@ -139,16 +164,18 @@ def linear_drive_start(recordings, params0, *, variant: str = "full", dt: float 
         for _ in range(n_refine):  # parabola through (f - h, f, f + h) about the best so far, then h / 4
             fc = best[0]
             if lo_s is None:
-                lo_s, hi_s = (_solve(fn, t, y, fc + d, n_iter, fit_drift) for d in (-h, h))
+                lo_s, hi_s = (_solve(fn, t, y, fc + d, n_iter, fit_drift, amplitude0) for d in (-h, h))
             m0, m1, m2 = lo_s[-1], best[-1], hi_s[-1]
             cands = [best, lo_s, hi_s]
             den = m0 - 2 * m1 + m2
             if den > 0:
                 off = float(np.clip(0.5 * (m0 - m2) / den, -1.0, 1.0))
-                cands.append(_solve(fn, t, y, fc + off * h, n_iter, fit_drift))
+                cands.append(_solve(fn, t, y, fc + off * h, n_iter, fit_drift, amplitude0))
             best = min(cands, key=lambda sl: sl[-1])
             h, lo_s, hi_s = h / 4, None, None
         f, a, b, bias, drift, _ = best
+        ms_out.append(_actual_ms(fn, t, y, f, a, b, bias, drift))
+        ms_def.append(_actual_ms(fn, t, y, f_pk, amplitude0, 0.0, 0.0, 0.0))
         out["tremor_amplitude"].append(float(math.hypot(a, b)))
         out["tremor_frequency"].append(float(f))
         out["tremor_phase"].append(float(math.atan2(b, a)))
@@ -156,4 +183,4 @@ def linear_drive_start(recordings, params0, *, variant: str = "full", dt: float 
         out["drift"].append(float(drift))
         grids.append(grid.tolist())
         scores.append(ms_grid)
-    return dict(drive0=out, projected_ms=scores, frequencies=grids)
+    return dict(drive0=out, projected_ms=scores, frequencies=grids, ms=ms_out, ms_default=ms_def)
