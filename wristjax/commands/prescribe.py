@@ -196,11 +196,28 @@ def plot_spectrum(trace, episodes, params, drive, variant, path):
     save_figure(fig, path)
 
 
+def _check_args(args) -> None:
+    if not 0 < args.target < 1:
+        raise ValueError(f"--target must be a fraction in (0, 1) of the tremor-band rate rms, got {args.target}")
+    for flag, v in (("--pulse-width", args.pulse_width), ("--pulse-frequency", args.pulse_frequency),
+                    ("--max-amplitude", args.max_amplitude)):
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError(f"{flag} must be a positive number (SI), got {v}")
+    if not args.prior_se >= 0:
+        raise ValueError(f"--prior-se must be >= 0, got {args.prior_se}")
+    if args.n_samples < 2 or args.n_u < 3:
+        raise ValueError(f"--n-samples must be >= 2 and --n-u >= 3, got {args.n_samples} and {args.n_u}")
+
+
 def run(args: argparse.Namespace) -> int:
+    _check_args(args)
     params = load_params_from_args(args)
     trace = read_trace(args.recording, args)
     progress(f"read {args.recording}: {trace['t'].size} samples; detecting tremor episodes")
-    episodes = episodes_from_args(trace["t"], trace["rate"], args)
+    try:
+        episodes = episodes_from_args(trace["t"], trace["rate"], args)
+    except ValueError as e:
+        raise ValueError(f"{args.recording}: tremor episodes: {e}") from None
     if not episodes.episodes:
         raise ValueError(f"{args.recording}: no tremor episode detected (band {args.band} Hz, ratio threshold "
                          f"{args.ratio_threshold}, min duration {args.min_duration} s); nothing to prescribe")
