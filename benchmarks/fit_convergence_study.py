@@ -143,7 +143,32 @@ def report() -> dict:
     return out
 
 
+def fig3_shipped(n_restarts: int = 4) -> dict:
+    """The shipped ``tests/data/fig3_full.csv`` fit of benchmarks/bench_fit.py (free J, b_p, F0, i_rh, bias;
+    30 % off; LM 40 steps), with ``n_restarts`` batched restarts (restart 0 is the single-start fit)."""
+    from benchmarks.bench_fit import _start  # noqa: PLC0415  (the benchmark's own start point)
+
+    data = Path(__file__).resolve().parents[1] / "tests" / "data"
+    tp = wj.load_params(data / "true_params.toml")
+    rec = wj.load_recording(data / "fig3_full.csv")
+    p0 = _start(tp).replace(i_rh=np.asarray(tp.muscles.i_rh) * 0.7)
+    free = ["J", "b_p", "F0", "i_rh", "bias"]
+    t0 = time.perf_counter()
+    r = wj.fit(rec, p0, free=free, variant="full", method="lm", n_steps=40, sigma_angle=0.002, n_restarts=n_restarts,
+               progress=False)
+    return dict(n_restarts=n_restarts, loss=float(r.loss), restart_losses=[float(v) for v in r.restart_losses],
+                best_restart=int(r.best_restart), status=r.status, n_steps=int(r.n_steps),
+                wall_s=time.perf_counter() - t0, estimates=dict(zip(r.names, map(float, r.estimates), strict=True)),
+                stderr=dict(zip(r.names, map(float, r.stderr), strict=True)))
+
+
 if __name__ == "__main__":
+    if sys.argv[1:2] == ["--fig3"]:
+        sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+        row = fig3_shipped(int(sys.argv[2]) if len(sys.argv) > 2 else 4)
+        (RESULTS / "fit_fig3_restarts.json").write_text(json.dumps(row, indent=1) + "\n")
+        print(json.dumps(row))
+        sys.exit(0)
     if sys.argv[1:2] == ["--report"]:
         print(json.dumps(report()["summary"]))
         sys.exit(0)

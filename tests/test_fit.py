@@ -88,7 +88,7 @@ def test_recovery_within_uncertainty(simplified_fit, tmp_path):
         if n != "bias":  # true mean bias 0.011 rad/s is within ~6 s.e. of zero: judged by s.e. only
             assert abs(est - tv) <= REL_TOL * abs(tv), f"{n}: {est} vs true {tv}"
         start_err = abs(res.start[i] - tv) / abs(tv)
-        if n in ("J", "b_p", "F0", "tremor_amplitude"):
+        if n in ("J", "b_p", "F0"):  # the drive starts at fit's default variable-projection start
             assert 0.29 < start_err < 0.31, (n, start_err)  # really started 30 % off
     # the noise level is recovered: sigma^2 ~ 1 when sigma_rate = the gyro's 0.02 rad/s
     assert 0.7 < res.sigma2 < 1.5

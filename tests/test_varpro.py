@@ -48,3 +48,22 @@ def test_start_from_wrong_muscle_parameters_still_finds_the_frequency(rec):
     # amplitude and phase absorb the parameter error, but stay of the right size and sign
     assert 0.5 * TRUE["tremor_amplitude"] < d["tremor_amplitude"] < 2.0 * TRUE["tremor_amplitude"]
     assert abs(np.angle(np.exp(1j * (d["tremor_phase"] - TRUE["tremor_phase"])))) < 0.5
+
+
+def test_fit_takes_the_variable_projection_start(rec):
+    """fit's default drive start: the free drive parameters start where variable projection puts them
+    (near the truth at the true model parameters), except names the user gave; bad option named."""
+    from wristjax.inference import make_problem
+    from wristjax.inference.fitting import varpro_start
+
+    free = ["tremor_amplitude", "tremor_frequency", "tremor_phase", "bias"]
+    prob = make_problem(rec, wj.default_params(), free=free, variant="simplified")
+    new = varpro_start(prob, keep={"bias"})
+    start = {fp.name: fp.start for fp in new.spec}
+    assert start["tremor_frequency"] == pytest.approx(TRUE["tremor_frequency"], abs=0.02)
+    assert start["tremor_amplitude"] == pytest.approx(TRUE["tremor_amplitude"], rel=0.03)
+    assert start["tremor_phase"] == pytest.approx(TRUE["tremor_phase"], abs=0.05)
+    assert start["bias"] == 0.0  # kept: given by the user
+    assert new.res_jac is prob.res_jac  # the compiled residuals are shared; only the start changed
+    with pytest.raises(ValueError, match="drive_start"):
+        wj.fit(rec, wj.default_params(), free=free, drive_start="spectral")

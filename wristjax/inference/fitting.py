@@ -51,9 +51,10 @@ def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds
         n_steps: maximum optimiser steps (default 300 for adam, 100 for lbfgs, 50 for lm).
         learning_rate: Adam step size in the unconstrained coordinates (log units).
         n_restarts: number of starts, optimised together in one vmapped step; start 0
-            is the given one, the others are perturbed by ``restart_spread`` (×N(0, 1)
+            is the given one (with ``drive_start="varpro"``: the variable-projection start,
+            and start 1 the given one), the others are perturbed by ``restart_spread`` (×N(0, 1)
             in log/logit units; phases by spread·π; other unbounded parameters by
-            spread·|start|).
+            spread·|start|).  The best restart is reported.
         key: ``jax.random`` key for the restarts (default PRNGKey(0)).
         sigma_rate: angular-rate noise scale [rad/s] weighting the rate residuals.
         sigma_angle: angle noise scale [rad] weighting the angle residuals.
@@ -103,10 +104,13 @@ def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds
                                    max_frequency=max_frequency)
     if grad_mode == "auto":
         grad_mode = "forward" if len(prob.spec) <= 16 else "reverse"
+    z_given = prob.z0
     if drive_start == "varpro":
         keep = set(drive0 or {}) | set(start or {}) if problem is None else set()
         prob = varpro_start(prob, keep=keep, log=log)
     Z = _starts(prob, n_restarts, restart_spread, jax.random.PRNGKey(0) if key is None else key)
+    if n_restarts >= 2 and not np.array_equal(z_given, prob.z0):
+        Z = Z.at[1].set(jnp.asarray(z_given))  # restart 1: the given start itself (the best is kept)
     if method == "lm":
         run = _run_lm(prob, Z, n_steps, max_step=max_step, se_tol=se_tol, ftol=ftol, log=log)
     else:
