@@ -53,8 +53,9 @@ def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds
         n_restarts: number of starts, optimised together in one vmapped step; start 0
             is the given one (with ``drive_start="varpro"``: the variable-projection start,
             and start 1 the given one), the others are perturbed by ``restart_spread`` (×N(0, 1)
-            in log/logit units; phases by spread·π; other unbounded parameters by
-            spread·|start|).  The best restart is reported.
+            in log/logit units; the tremor frequency by spread / T, T the recording's
+            duration (its basin is about one spectral resolution wide); phases by spread·π;
+            other unbounded parameters by spread·|start|).  The best restart is reported.
         key: ``jax.random`` key for the restarts (default PRNGKey(0)).
         sigma_rate: angular-rate noise scale [rad/s] weighting the rate residuals.
         sigma_angle: angle noise scale [rad] weighting the angle residuals.
@@ -195,7 +196,10 @@ def _starts(prob: FitProblem, n_restarts, spread, key):
     if n_restarts > 1:
         eps = np.asarray(jax.random.normal(key, (n_restarts - 1, len(z0))))
         for i, fp in enumerate(prob.spec):
-            if fp.transform in ("log", "logit"):
+            if fp.field == "tremor_frequency" and fp.transform == "log":
+                # a sinusoid's basin in frequency is about one spectral resolution 1/T wide
+                s = spread / max(prob.static["duration"] * fp.start, 1e-9)
+            elif fp.transform in ("log", "logit"):
                 s = spread
             elif fp.field == "tremor_phase":
                 s = spread * math.pi
