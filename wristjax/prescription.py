@@ -193,12 +193,12 @@ def _first_crossing(u, red, target):
 # --------------------------------------------------------------------------------------
 def _cov_parts(covariance):
     """(names, estimates or None, cov) from a result object or a dict."""
-    if isinstance(covariance, dict):
-        names, est, cov = covariance.get("names"), covariance.get("estimates"), covariance.get("cov")
-    else:
-        names, est, cov = (getattr(covariance, k, None) for k in ("names", "estimates", "cov"))
+    get = covariance.get if isinstance(covariance, dict) else (lambda k: getattr(covariance, k, None))
+    names, est = get("names"), get("estimates")
+    cov = get("cov") if get("cov") is not None else get("covariance")
     if names is None or cov is None:
-        raise ValueError("covariance: give an object or dict with 'names' and 'cov' (and 'estimates')")
+        raise ValueError("covariance: give an object or dict with 'names' and 'cov' (or 'covariance') and "
+                         "'estimates'")
     names = [str(n) for n in names]
     cov = np.asarray(cov, float)
     if cov.shape != (len(names), len(names)):
@@ -479,8 +479,9 @@ def prescribe(params: Params, drive: TremorDrive, *, covariance=None, target_red
     Args:
         params: the identified patient (:class:`~wristjax.params.Params`, unbatched).
         drive: the tremor moment (:class:`TremorDrive`: f0 [Hz], half_width [Hz], rms [N·m]).
-        covariance: None, or an object / dict with ``names``, ``cov`` (P, P) and ``estimates``
-            (P,) over named handles (module docstring), e.g. a :class:`~wristjax.FitResult`.
+        covariance: None, or an object / dict with ``names``, ``cov`` (or ``covariance``) (P, P)
+            and ``estimates`` (P,) over named handles (module docstring), e.g. a
+            :class:`~wristjax.FitResult` (then ``prescribe(res.params, drive, covariance=res)``).
         target_reduction: fraction of the tremor-band angular-rate rms to remove, in (0, 1).
         pulse_width [s], pulse_frequency [Hz]: of the FES pulse trains (both channels).
         band: (lo, hi) [Hz] of the tremor band (default: the episode detector's band).
