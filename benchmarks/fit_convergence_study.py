@@ -129,7 +129,22 @@ def report() -> dict:
         s = out["summary"][a]
         lines.append(f"| {a} | {n_ok}/{len(rows)} | {s['median_loss_ratio']:.4g} | {s['median_steps']:.0f} | "
                      f"{s['median_wall_s']:.0f} |")
-    lines += ["", "| seed | f [Hz] | factors F0, b_p, k_p | loss at truth | " +
+    both = sum(min(r["given"]["loss"], r["varpro"]["loss"]) <= 1.05 * r["loss_truth"] for r in rows)
+    out["summary"]["best_of_varpro_and_given"] = dict(at_noise_floor=both, n=len(rows))
+    lines.append(f"| best of both (restarts 0 and 1 of a fit with n_restarts >= 2) | {both}/{len(rows)} | | | |")
+    rpath = RESULTS / "fit_convergence_restarts.jsonl"
+    rrows = [json.loads(x) for x in rpath.read_text().splitlines() if x.strip()] if rpath.exists() else []
+    truth_loss = {r["seed"]: r["loss_truth"] for r in rows}
+    if rrows:
+        lines += ["", "Batched restarts (`fit(..., n_restarts=N)`, restart 0 varpro, 1 given, others perturbed):", "",
+                  "| seed | N | loss at truth | best loss | restart losses | status | wall [s] |", "|---|---|---|---|---|---|---|"]
+        for r in rrows:
+            lt = truth_loss.get(r["seed"], float("nan"))
+            ok = " ✓" if r["loss"] <= 1.05 * lt else ""
+            lines.append(f"| {r['seed']} | {r['n_restarts']} | {lt:.4g} | {r['loss']:.4g}{ok} | "
+                         f"{', '.join(f'{v:.4g}' for v in r['restart_losses'])} | {r['status']} | {r['wall_s']:.0f} |")
+        out["restarts"] = rrows
+    lines += ["", "| seed | f [Hz] | start factors F0, b_p, k_p | loss at truth | " +
               " | ".join(f"{a}: loss (status, steps)" for a in arms) + " |",
               "|---|---|---|---|" + "---|" * len(arms)]
     for r in rows:
@@ -162,7 +177,24 @@ def fig3_shipped(n_restarts: int = 4) -> dict:
                 stderr=dict(zip(r.names, map(float, r.stderr), strict=True)))
 
 
+def restarts(seed: int, n_restarts: int = 4) -> dict:
+    """One seed fitted with the default start and ``n_restarts`` batched restarts (restart 0: the
+    variable-projection start, 1: the given start, the others perturbed; the best is kept)."""
+    rec, p0, _, _, _ = case(seed)
+    t0 = time.perf_counter()
+    r = wj.fit(rec, p0, free=FREE, method="lm", n_restarts=n_restarts, progress=False)
+    return dict(seed=seed, n_restarts=n_restarts, loss=float(r.loss), restart_losses=[float(v) for v in r.restart_losses],
+                best_restart=int(r.best_restart), status=r.status, n_steps=int(r.n_steps),
+                wall_s=time.perf_counter() - t0, estimates=dict(zip(r.names, map(float, r.estimates), strict=True)))
+
+
 if __name__ == "__main__":
+    if sys.argv[1:2] == ["--restarts"]:
+        row = restarts(int(sys.argv[2]), int(sys.argv[3]) if len(sys.argv) > 3 else 4)
+        with (RESULTS / "fit_convergence_restarts.jsonl").open("a") as fh:
+            fh.write(json.dumps(row) + "\n")
+        print(json.dumps(row))
+        sys.exit(0)
     if sys.argv[1:2] == ["--fig3"]:
         sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
         row = fig3_shipped(int(sys.argv[2]) if len(sys.argv) > 2 else 4)
