@@ -3,7 +3,8 @@
 Modules: :mod:`.problem` (free-parameter names, the batched residuals), :mod:`.lm` (the
 Levenberg–Marquardt solver), :mod:`.fitting` (the driver :func:`fit`), :mod:`.uncertainty`
 (Gauss–Newton covariance, identifiability), :mod:`.result` (:class:`FitResult`, :func:`save_fit`),
-:mod:`.varpro` (prototype: a variable-projection start of the sinusoidal drive, :func:`linear_drive_start`).
+:mod:`.varpro` (the variable-projection start of the sinusoidal drive, :func:`linear_drive_start`; :func:`fit`'s
+default ``drive_start``).
 
 :func:`fit` adjusts chosen *free* parameters so that the simulated hand angular
 rate (and the wrist angle, where recorded) matches one or several recordings
