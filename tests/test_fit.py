@@ -92,7 +92,10 @@ def test_recovery_within_uncertainty(simplified_fit, tmp_path):
             assert 0.29 < start_err < 0.31, (n, start_err)  # really started 30 % off
     # the noise level is recovered: sigma^2 ~ 1 when sigma_rate = the gyro's 0.02 rad/s
     assert 0.7 < res.sigma2 < 1.5
-    assert res.loss < res.loss_history[0, 0] / 20
+    # 20 times better than at the given start (the fit itself starts the drive at its variable-projection start)
+    prob = simplified_fit["prob"]
+    assert res.loss < float(jax.jit(prob.loss)(jnp.asarray(prob.z0))) / 20
+    assert res.loss <= res.loss_history[0, 0]
     # correlation matrix: symmetric, unit diagonal
     np.testing.assert_allclose(res.corr, res.corr.T, atol=1e-12)
     np.testing.assert_allclose(np.diag(res.corr), 1.0, atol=1e-12)
