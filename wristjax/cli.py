@@ -22,7 +22,7 @@ from .commands._common import PRE, add_shared_options, merge_shared
 from .progress import enable_console
 from .provenance import version
 
-COMMANDS = ("run", "simulate", "sweep", "tremor", "fit", "impedance", "params")
+COMMANDS = ("run", "simulate", "sweep", "tremor", "fit", "impedance", "params", "imu", "prescribe")
 
 
 def build_parser() -> argparse.ArgumentParser:
