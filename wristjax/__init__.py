@@ -90,6 +90,15 @@ from .data import AxisInfo, Events, ImuRecording, load_events, load_imu  # raw I
 from .data import Episode, TremorEpisodes, detect_episodes  # tremor episodes (issue 14)
 from . import inference  # noqa: F401
 from .inference import FitResult, IdentifiabilityWarning, fit, make_problem, save_fit  # fitting (issue 5)
+from .inference import (  # Whittle fit under an unknown stochastic drive (issue 14)
+    WhittleResult,
+    WhittleSegment,
+    episode_segments,
+    fit_whittle,
+    model_rate_psd,
+    recording_segments,
+    spectrum_check,
+)
 from . import sensitivity  # noqa: F401  sensitivity studies and identifiability (issue 6)
 from .sensitivity import (
     LocalSensitivity,

@@ -12,7 +12,7 @@ import numpy as np
 
 from .io import save_figure
 
-__all__ = ["plot_maps", "plot_episodes"]
+__all__ = ["plot_maps", "plot_episodes", "plot_whittle_spectrum"]
 
 _MAPS = (("equilibrium", "theta", "θ* [rad] (+ flexion)", "equilibrium angle (paper Fig. 6)"),
          ("stiffness", "k_c", "k_c [N·m/rad]", "co-contraction stiffness (paper Fig. 7)"))
@@ -157,6 +157,44 @@ def plot_episodes(result, t=None, rate=None, *, f_max: float = 15.0, title: str 
     ax_h.set_title(f"median {d['median_hz']:.2f} Hz\nIQR {d['p25_hz']:.2f}-{d['p75_hz']:.2f} Hz", fontsize=8)
     if title:
         fig.suptitle(title, fontsize=10)
+    if path is not None:
+        save_figure(fig, path)
+    return fig
+
+
+def plot_whittle_spectrum(check: dict, *, title: str = "", f_max: float = 15.0, path=None):
+    """The fitted model's angular-rate spectrum against the measured one (``wristjax.spectrum_check``).
+
+    Args:
+        check: the dict of :func:`wristjax.inference.whittle_result.spectrum_check` (``f`` [Hz],
+            ``measured``, ``model`` [(rad/s)²/Hz], peaks [Hz], band powers).
+        title: figure title; f_max: highest frequency shown [Hz];
+        path: if given, save there (:func:`wristjax.io.save_figure`) and close.
+
+    Returns:
+        the matplotlib Figure.
+    """
+    import matplotlib  # noqa: PLC0415  (optional heavy dependency, loaded for figures only)
+
+    if matplotlib.get_backend().lower() not in ("agg", "module://matplotlib_inline.backend_inline"):
+        matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    f = np.asarray(check["f"])
+    keep = (f > 0) & (f <= f_max)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.semilogy(f[keep], np.asarray(check["measured"])[keep], "k-", lw=1.2,
+                label=f"measured Welch ({check['n_frames']} frames of {check['segment_s']:g} s)")
+    ax.semilogy(f[keep], np.asarray(check["model"])[keep], "r--", lw=1.5, label="fitted model (expected Welch)")
+    ax.axvline(check["peak_measured_hz"], color="k", lw=0.6, ls=":")
+    ax.axvline(check["peak_model_hz"], color="r", lw=0.6, ls=":")
+    ax.set_xlabel("f [Hz]")
+    ax.set_ylabel("angular-rate PSD [(rad/s)²/Hz]")
+    ax.set_title((title + "\n" if title else "") + f"peak {check['peak_measured_hz']:.2f} Hz measured, "
+                 f"{check['peak_model_hz']:.2f} Hz model; 3-8 Hz power ratio {check['band_power_ratio']:.3f}",
+                 fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
     if path is not None:
         save_figure(fig, path)
     return fig

@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 __all__ = ["harmonic_fit", "rms", "wrap_phase", "dominant_frequency", "detrend", "bandpass", "frame_spectra",
-           "welch_psd", "half_power_band"]
+           "welch_psd", "half_power_band", "spectral_peak"]
 
 
 def wrap_phase(p):
@@ -164,14 +164,31 @@ def dominant_frequency(x, t=None, *, sampling_rate=None, t_start=0.0, f_min=1.0,
         power = jnp.sum(jnp.where(valid[:, None], jnp.abs(X) ** 2, 0.0), axis=0) / jnp.sum(valid)
         mag = jnp.sqrt(power) + jnp.finfo(x.dtype).tiny
     freqs = jnp.arange(mag.shape[0], dtype=x.dtype) / (n_fft * dt)
-    band = (freqs >= f_min) & (freqs <= f_max)
+    f_peak = spectral_peak(freqs, mag, f_min, f_max)
+    return jnp.where(jnp.any(valid), f_peak, jnp.nan)
+
+
+def spectral_peak(f, spectrum, f_min, f_max):
+    """Frequency of the largest value of a spectrum in [f_min, f_max], refined by a parabola through the
+    logarithms of the peak bin and its neighbours (the refinement of :func:`dominant_frequency`).
+
+    Args:
+        f: uniform frequency grid [Hz] (F,); spectrum: magnitude or power on it (F,), > 0;
+        f_min, f_max: search band [Hz].  (A parabola's vertex does not move when the logarithm is
+            scaled, so a power spectrum and its magnitude give the same peak.)
+
+    Returns:
+        peak frequency [Hz] (scalar; jit-able, NumPy input is fine).
+    """
+    f = jnp.asarray(f)
+    mag = jnp.asarray(spectrum)
+    band = (f >= f_min) & (f <= f_max)
     k = jnp.argmax(jnp.where(band, mag, -jnp.inf))
     k = jnp.clip(k, 1, mag.shape[0] - 2)
     la, lb, lc = jnp.log(mag[k - 1]), jnp.log(mag[k]), jnp.log(mag[k + 1])
     den = la - 2 * lb + lc
     delta = jnp.where(jnp.abs(den) > 0, 0.5 * (la - lc) / jnp.where(den == 0, 1.0, den), 0.0)
-    f_peak = (k + jnp.clip(delta, -0.5, 0.5)) / (n_fft * dt)
-    return jnp.where(jnp.any(valid), f_peak, jnp.nan)
+    return f[k] + jnp.clip(delta, -0.5, 0.5) * (f[1] - f[0])
 
 
 def _xp(x):

@@ -3,6 +3,8 @@
 Modules: :mod:`.problem` (free-parameter names, the batched residuals), :mod:`.lm` (the
 Levenberg–Marquardt solver), :mod:`.fitting` (the driver :func:`fit`), :mod:`.uncertainty`
 (Gauss–Newton covariance, identifiability), :mod:`.result` (:class:`FitResult`, :func:`save_fit`),
+:mod:`.whittle` / :mod:`.whittle_fit` / :mod:`.whittle_result` (the frequency-domain likelihood under an
+unknown stochastic tremor drive: :func:`fit_whittle`, :class:`WhittleResult`, :func:`spectrum_check`),
 :mod:`.varpro` (prototype: a variable-projection start of the sinusoidal drive, :func:`linear_drive_start`).
 
 :func:`fit` adjusts chosen *free* parameters so that the simulated hand angular
@@ -66,6 +68,12 @@ from .problem import DRIVE_FIELDS, FitProblem, FreeParam, make_problem, parse_fr
 from .result import FitResult, save_fit
 from .uncertainty import IdentifiabilityWarning
 from .varpro import linear_drive_start
+from .whittle import WHITTLE_BAND, WhittleSegment, model_rate_psd
+from .whittle_fit import (SCALE_SYMMETRY, WHITTLE_FIELDS, WhittleProblem, episode_segments, fit_whittle,
+                          make_whittle_problem, recording_segments)
+from .whittle_result import WhittleResult, spectrum_check
 
 __all__ = ["fit", "DRIVE_FIELDS", "FitProblem", "FreeParam", "make_problem", "parse_free", "FitResult", "save_fit",
-           "IdentifiabilityWarning", "linear_drive_start"]
+           "IdentifiabilityWarning", "linear_drive_start", "WHITTLE_BAND", "WhittleSegment", "model_rate_psd",
+           "SCALE_SYMMETRY", "WHITTLE_FIELDS", "WhittleProblem", "episode_segments", "fit_whittle",
+           "make_whittle_problem", "recording_segments", "WhittleResult", "spectrum_check"]

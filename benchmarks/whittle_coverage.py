@@ -1,0 +1,165 @@
+"""Coverage of the Whittle fit's Laplace intervals on synthetic recordings with a stochastic drive (issue 14 item 4).
+
+Run:  ``python benchmarks/whittle_coverage.py [n_seeds] [n_sinusoid_seeds]``  (default 20 and 3) from the
+repository root; writes ``benchmarks/results/whittle_coverage.json`` and ``.md`` (and one JSON line per
+seed on stdout as it goes).
+
+Per seed (``numpy`` generator seeded with the seed): true parameters = defaults with k_p, b_p and the F0
+scale each 10-30 % off (random sign), a stochastic drive (:class:`wristjax.TremorDrive`) with f0, half-width
+and rms each 10-30 % off the nominal (5 Hz, 0.3 Hz, 0.02 N·m); a 16 s recording at 100 Hz of the full model
+(dt = 0.2 ms), FES off for 8 s, then on at the point u_c0 = 0.5 of the default parameters' zero-torque curve
+(:func:`wristjax.zero_torque_curve`, :func:`wristjax.f0`), gyroscope noise 0.02 rad/s, bias 0.01 rad/s with
+the default random-walk drift 0.002 rad/s/√s (:func:`wristjax.synthetic_recording`).  Whittle fit
+(:func:`wristjax.fit_whittle`, full model linearised, 1-15 Hz, first second after each switch dropped) from
+the default parameters and the data-driven drive start, J held at its true (= default) value.  Per free
+parameter: the fraction of seeds whose truth lies inside estimate ± 2 s.e. and the mean and rms of the error
+in s.e.  The same recordings are also fitted (first ``n_sinusoid_seeds``) with today's sinusoid fit
+(:func:`wristjax.fit`, LM, free J-held k_p, b_p, F0, tremor amplitude / frequency / phase and bias; frequency
+start at the spectral peak), at dt = 1 ms... not possible with the 25.8 ms delay, so at dt = 0.2 ms.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+from wristjax.backend import use_exact_cpu_fusions  # noqa: E402
+
+use_exact_cpu_fusions()  # before JAX starts its backend (wristjax.backend)
+
+import numpy as np  # noqa: E402
+
+import wristjax as wj  # noqa: E402
+from wristjax.data import sinusoid_protocol, synthetic_recording  # noqa: E402
+from wristjax.inference.whittle_fit import make_whittle_problem  # noqa: E402
+
+OUT = Path(__file__).resolve().parent / "results"
+NOMINAL_DRIVE = dict(f0=5.0, half_width=0.3, rms=0.02)
+FREE = ["k_p", "b_p", "F0", "drive_f0", "drive_half_width", "drive_rms", "gyro_noise"]
+REPORT = ["k_p", "b_p", "F0", "drive_f0", "drive_half_width", "drive_rms"]
+SIN_FREE = ["k_p", "b_p", "F0", "tremor_amplitude", "tremor_frequency", "tremor_phase", "bias"]
+DURATION, FS, T_SWITCH, U_C0 = 16.0, 100.0, 8.0, 0.5
+NOISE, BIAS = 0.02, 0.01
+
+
+def factors(rng, n):
+    return 1.0 + rng.choice([-1.0, 1.0], n) * rng.uniform(0.1, 0.3, n)
+
+
+def make_case(seed, p0, e_af, e_ae):
+    rng = np.random.default_rng(seed)
+    fk, fb, fF, f1, f2, f3 = factors(rng, 6)
+    p_true = p0.replace(k_p=p0.joint.k_p * fk, b_p=p0.joint.b_p * fb, F0=p0.muscles.F0 * fF)
+    drive = wj.TremorDrive(NOMINAL_DRIVE["f0"] * f1, NOMINAL_DRIVE["half_width"] * f2, NOMINAL_DRIVE["rms"] * f3)
+    prot = sinusoid_protocol(duration=DURATION, tremor_amplitude=0.0, steps=((0.0, 0.0, 0.0), (T_SWITCH, e_af, e_ae)),
+                             sampling_rate=FS)
+    rec = synthetic_recording(p_true, prot, jax.random.PRNGKey(seed), noise_std=NOISE, bias=BIAS, tremor_drive=drive)
+    truth = dict(k_p=float(p_true.joint.k_p), b_p=float(p_true.joint.b_p), F0=float(fF), drive_f0=float(drive.f0),
+                 drive_half_width=float(drive.half_width), drive_rms=float(drive.rms), gyro_noise=NOISE)
+    return rec, truth
+
+
+def whittle_case(rec, truth, p0, problem_cache):
+    t0 = time.time()
+    prob = make_whittle_problem(rec, p0, free=FREE)
+    if problem_cache:  # reuse the compiled functions: same shapes, new data (the closures read prob.I)
+        pass
+    res = wj.fit_whittle(rec, p0, problem=prob, progress=False)
+    row = dict(status=res.status, n_steps=res.n_steps, wall_s=time.time() - t0, first_step_s=res.first_step_time,
+               nll=res.nll)
+    for n in FREE:
+        e, s = res.estimate(n)
+        row[n] = dict(estimate=e, stderr=s, stderr_fisher=float(res.stderr_fisher[res.names.index(n)]),
+                      truth=truth[n], z=(e - truth[n]) / s if s > 0 else float("nan"))
+    return row
+
+
+def sinusoid_case(rec, truth, p0):
+    t0 = time.time()
+    res = wj.fit(rec, p0, free=SIN_FREE, method="lm", progress=False)
+    row = dict(status=res.status, n_steps=res.n_steps, wall_s=time.time() - t0, loss=res.loss)
+    for n in ("k_p", "b_p", "F0"):
+        i = res.names.index(n)
+        e, s = float(res.estimates[i]), float(res.stderr[i])
+        row[n] = dict(estimate=e, stderr=s, truth=truth[n], z=(e - truth[n]) / s if s > 0 else float("nan"))
+    return row
+
+
+def summarise(rows, names):
+    out = {}
+    for n in names:
+        z = np.array([r[n]["z"] for r in rows], float)
+        rel = np.array([(r[n]["estimate"] - r[n]["truth"]) / r[n]["truth"] for r in rows])
+        out[n] = dict(coverage_2se=float(np.mean(np.abs(z) <= 2.0)), mean_error_se=float(np.nanmean(z)),
+                      rms_error_se=float(np.sqrt(np.nanmean(z**2))), mean_rel_error=float(np.mean(rel)),
+                      rms_rel_error=float(np.sqrt(np.mean(rel**2))), n=int(z.size))
+    return out
+
+
+def markdown(summary, sin_summary, meta):
+    lines = ["# Whittle fit: coverage of the Laplace intervals (issue 14 item 4)", "",
+             f"{meta['n_seeds']} seeds; {meta['setup']}", "",
+             "| parameter | inside 2 s.e. | mean error [s.e.] | rms error [s.e.] | mean rel. error | rms rel. error |",
+             "|---|---|---|---|---|---|"]
+    for n, s in summary.items():
+        lines.append(f"| `{n}` | {100 * s['coverage_2se']:.0f} % | {s['mean_error_se']:+.2f} | {s['rms_error_se']:.2f} | "
+                     f"{100 * s['mean_rel_error']:+.2f} % | {100 * s['rms_rel_error']:.2f} % |")
+    if sin_summary:
+        lines += ["", f"Today's sinusoid fit (`wristjax.fit`, LM) on the first {meta['n_sin']} of the same recordings:",
+                  "", "| parameter | inside 2 s.e. | mean error [s.e.] | rms error [s.e.] | mean rel. error | "
+                      "rms rel. error |", "|---|---|---|---|---|---|"]
+        for n, s in sin_summary.items():
+            lines.append(f"| `{n}` | {100 * s['coverage_2se']:.0f} % | {s['mean_error_se']:+.2f} | "
+                         f"{s['rms_error_se']:.2f} | {100 * s['mean_rel_error']:+.2f} % | "
+                         f"{100 * s['rms_rel_error']:.2f} % |")
+    lines += ["", f"Timing: {meta['timing']}", ""]
+    return "\n".join(lines)
+
+
+def main(n_seeds=20, n_sin=3):
+    p0 = wj.default_params()
+    cv = wj.zero_torque_curve(p0)
+    e_af, e_ae = (float(v) for v in wj.f0(cv, U_C0))
+    rows, sin_rows = [], []
+    t_all = time.time()
+    for seed in range(n_seeds):
+        rec, truth = make_case(seed, p0, e_af, e_ae)
+        row = whittle_case(rec, truth, p0, None)
+        row["seed"] = seed
+        rows.append(row)
+        print(json.dumps({"seed": seed, **{n: round(row[n]["z"], 3) for n in REPORT}, "status": row["status"],
+                          "steps": row["n_steps"], "wall_s": round(row["wall_s"], 1)}), flush=True)
+        if seed < n_sin:
+            srow = sinusoid_case(rec, truth, p0)
+            srow["seed"] = seed
+            sin_rows.append(srow)
+            print(json.dumps({"seed": seed, "sinusoid": {n: round(srow[n]["z"], 3) for n in ("k_p", "b_p", "F0")},
+                              "status": srow["status"], "wall_s": round(srow["wall_s"], 1)}), flush=True)
+    summary = summarise(rows, REPORT + ["gyro_noise"])
+    sin_summary = summarise(sin_rows, ["k_p", "b_p", "F0"]) if sin_rows else {}
+    w = [r["wall_s"] for r in rows]
+    meta = dict(n_seeds=n_seeds, n_sin=len(sin_rows), C0_point=dict(u_c0=U_C0, e_af=e_af, e_ae=e_ae),
+                setup=(f"16 s at 100 Hz, full model (dt 0.2 ms), FES off 0-8 s then on at u_c0 = {U_C0} of the default "
+                       f"C0 (e_af = {e_af:.4f}, e_ae = {e_ae:.4f}); gyro noise {NOISE} rad/s + bias {BIAS} rad/s "
+                       f"(random-walk drift 0.002 rad/s/sqrt(s)); k_p, b_p, F0 scale and drive f0, half-width, rms "
+                       f"(nominal 5 Hz, 0.3 Hz, 0.02 N m) each 10-30 % off; J held at its true value; Whittle "
+                       f"1-15 Hz, first 1 s after t = 0 and after the switch dropped; LM from the defaults."),
+                timing=(f"Whittle fit wall time per seed median {np.median(w):.1f} s (first seed {w[0]:.1f} s incl. "
+                        f"compile); sinusoid fit per seed "
+                        + (f"median {np.median([r['wall_s'] for r in sin_rows]):.1f} s" if sin_rows else "n/a")
+                        + f"; total {time.time() - t_all:.0f} s"))
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "whittle_coverage.json").write_text(json.dumps(dict(meta=meta, summary=summary, sinusoid=sin_summary,
+                                                               rows=rows, sinusoid_rows=sin_rows), indent=1))
+    (OUT / "whittle_coverage.md").write_text(markdown(summary, sin_summary, meta))
+    print(markdown(summary, sin_summary, meta))
+
+
+if __name__ == "__main__":
+    main(*(int(a) for a in sys.argv[1:3]))

@@ -1,0 +1,176 @@
+"""The Whittle likelihood under an unknown stochastic drive (issue 14 item 4): expectation, gradient, recovery,
+identifiability refusals, the shared zero-sensitivity check, and the real trace (skipped without ../shared/data).
+
+Cheap problems: the passive joint ("no_muscle" linearisation, one condition), data drawn as a stationary
+Gaussian series with the model's own spectrum (circulant embedding of a series 8 times longer, so the
+kept stretch has the exact autocovariance and the periodogram's leakage is real).
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import wristjax as wj
+from wristjax.inference.uncertainty import IdentifiabilityWarning, uncertainty, zero_sensitivity
+from wristjax.inference.whittle import (autocovariance_from_psd, deviance_residuals, expected_periodogram,
+                                        expected_welch, periodogram, whittle_nll)
+from wristjax.inference.whittle_fit import make_whittle_problem
+
+FS = 100.0
+REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "paradigma_ppp_watch" / "gyroscope_0_365s.csv"
+TRUE_DRIVE = wj.TremorDrive(5.5, 0.35, 0.01)
+NOISE = 0.02
+
+
+def gaussian_series(S_fn, n, fs, rng, factor=8):
+    """A stationary Gaussian series (n,) with one-sided PSD S_fn(f) (circulant embedding of factor*n samples)."""
+    m = factor * n
+    f = np.fft.rfftfreq(m, 1.0 / fs)
+    S = S_fn(f)
+    S[0] = 0.0
+    X = np.sqrt(S * fs * m / 4.0) * (rng.standard_normal(f.size) + 1j * rng.standard_normal(f.size))
+    X[-1] = X[-1].real * np.sqrt(2.0)
+    return np.fft.irfft(X, n=m)[:n]
+
+
+@pytest.fixture(scope="module")
+def passive_case():
+    p_true = wj.default_params().replace(k_p=0.36, b_p=0.025)
+    def S_fn(f):
+        out = wj.model_rate_psd(p_true, TRUE_DRIVE, 0.0, 0.0, jnp.asarray(f), variant="no_muscle")
+        return np.asarray(out["psd"]) + 2 * NOISE**2 / FS
+    x = gaussian_series(S_fn, 3000, FS, np.random.default_rng(3))
+    t = np.arange(x.size) / FS
+    seg = [wj.WhittleSegment(0.0, t[-1] + 1 / FS, 0.0, 0.0, "all")]
+    truth = dict(k_p=0.36, b_p=0.025, drive_f0=TRUE_DRIVE.f0, drive_half_width=TRUE_DRIVE.half_width,
+                 drive_rms=TRUE_DRIVE.rms, gyro_noise=NOISE)
+    return t, x, seg, truth
+
+
+def test_expected_periodogram_of_white_noise_and_of_an_ar1():
+    """White noise: E[I] = 2σ²/fs exactly; AR(1) (c(τ) = φ^τ): the lag-sum form equals the brute-force
+    E|DFT|² = Σ_{s,t} c(s - t) e^{-iω(s-t)} (independent reference)."""
+    n, fs = 64, 50.0
+    E = expected_periodogram(jnp.zeros(n), n, np.arange(1, 32), fs, noise_var=0.3**2)
+    np.testing.assert_allclose(np.asarray(E), 2 * 0.09 / fs, rtol=1e-12)
+    phi = 0.7
+    c = phi ** np.arange(n)
+    E = np.asarray(expected_periodogram(jnp.asarray(c), n, np.arange(1, 32), fs))
+    k = np.arange(1, 32)
+    S, T = np.meshgrid(np.arange(n), np.arange(n))
+    C = phi ** np.abs(S - T)
+    ref = np.array([np.real(np.sum(C * np.exp(-2j * np.pi * kk * (S - T) / n))) for kk in k]) * 2 / (fs * n)
+    np.testing.assert_allclose(E, ref, rtol=1e-10)
+    # the Hann-windowed (Welch frame) expectation of white noise is flat too
+    f, P = expected_welch(jnp.zeros(n), n, fs, noise_var=0.09)
+    np.testing.assert_allclose(np.asarray(P)[1:-1], 2 * 0.09 / fs, rtol=1e-12)
+
+
+def test_autocovariance_from_psd_integrates_the_psd():
+    """c(0) = ∫₀^{fs/2} S df: for the drive's PSD (no wrist) rms² less the tail beyond fs/2, which is
+    2 rms² γ / (π² fs/2) to leading order (G ≈ 8 rms² γ / (2πf)² there, γ = 2π half_width)."""
+    fs, M = 100.0, 8192
+    f = np.linspace(0, fs / 2, M + 1)
+    S = wj.drive_psd(TRUE_DRIVE, jnp.asarray(f))
+    c = autocovariance_from_psd(S, fs, 10)
+    g = 2 * np.pi * TRUE_DRIVE.half_width
+    tail = 2 * g / (np.pi**2 * fs / 2)
+    assert abs(float(c[0]) / TRUE_DRIVE.rms**2 - (1 - tail)) < 2e-4
+
+
+def test_deviance_residuals_give_the_whittle_nll():
+    rng = np.random.default_rng(0)
+    E = rng.uniform(0.5, 2.0, 50)
+    I = E * rng.exponential(size=50)
+    I[3] = E[3] * (1 + 1e-5)  # the series branch near u = 1
+    r = deviance_residuals(jnp.asarray(I), jnp.asarray(E))
+    lhs = 0.5 * float(jnp.sum(r**2))
+    rhs = float(whittle_nll(jnp.asarray(I), jnp.asarray(E))) - float(np.sum(np.log(I) + 1))
+    assert abs(lhs - rhs) < 1e-10 * abs(rhs)
+
+
+def test_whittle_gradient_matches_finite_differences(passive_case):
+    t, x, seg, _ = passive_case
+    prob = make_whittle_problem((t, x), wj.default_params(), segments=seg, variant="no_muscle",
+                                free=["k_p", "b_p", "drive_f0", "drive_half_width", "drive_rms", "gyro_noise"])
+    x0 = np.array([fp.start for fp in prob.spec]) * 1.05
+    v, g = prob.value_and_grad(x0)
+    assert np.isfinite(float(v))
+    for i in range(x0.size):
+        h = 1e-5 * abs(x0[i])
+        xp, xm = x0.copy(), x0.copy()
+        xp[i] += h
+        xm[i] -= h
+        fd = (float(prob.nll(xp)) - float(prob.nll(xm))) / (2 * h)
+        assert abs(fd - float(g[i])) <= 1e-5 * abs(fd) + 1e-6, (prob.names[i], fd, float(g[i]))
+
+
+def test_single_seed_recovery_on_the_passive_joint(passive_case):
+    """Truth inside 3 s.e. for every free parameter; the Hessian and Fisher errors agree within 30 %."""
+    t, x, seg, truth = passive_case
+    res = wj.fit_whittle((t, x), wj.default_params(), segments=seg, variant="no_muscle", progress=False,
+                         free=list(truth))
+    assert res.status in ("converged", "stalled"), res.message
+    for n in truth:
+        e, s = res.estimate(n)
+        assert np.isfinite(s) and s > 0
+        assert abs(e - truth[n]) <= 3 * s, (n, e, s, truth[n])
+    np.testing.assert_allclose(res.stderr, res.stderr_fisher, rtol=0.3)
+    assert any("J held" in a for a in res.assumptions)
+    assert any("no FES condition" in a for a in res.assumptions)
+    d = res.to_dict()
+    assert set(d["fit"]) == set(truth) and d["drive"]["f0_hz"] == pytest.approx(res.drive.f0)
+
+
+def test_refuses_the_scale_symmetry_and_a_bias(passive_case):
+    t, x, seg, _ = passive_case
+    p = wj.default_params()
+    with pytest.raises(ValueError, match="J, F0, k_p, b_p and drive_rms"):
+        make_whittle_problem((t, x), p, segments=seg, free=["J", "F0", "k_p", "b_p", "drive_rms"])
+    with pytest.raises(ValueError, match="'bias'.*f = 0"):
+        make_whittle_problem((t, x), p, segments=seg, free=["bias", "drive_rms"])
+    with pytest.raises(ValueError, match="band"):
+        make_whittle_problem((t, x), p, segments=seg, band=(1.0, 80.0))
+    with pytest.raises(ValueError, match="segments"):
+        make_whittle_problem((t, x), p)
+
+
+def test_zero_sensitivity_is_flagged_in_both_fits():
+    """A parameter whose Jacobian column is rounding noise gets se = inf and a message (issue 16: J =
+    0.0029 ± 2e12 reported without a word), through the one shared check."""
+    rng = np.random.default_rng(1)
+    J = rng.standard_normal((40, 3))
+    J[:, 1] *= 1e-14
+    r = rng.standard_normal(40) * 0.1
+    unc = uncertainty(r, J, np.ones(3), np.ones(3), ["a", "J", "c"], 40, 1e-6)
+    assert np.isinf(unc["se"][1]) and np.all(np.isfinite(unc["se"][[0, 2]]))
+    assert any("J has no effect" in m for m in unc["messages"])
+    mask, msgs = zero_sensitivity([1.0, 0.0, 0.5], ["x", "y", "z"])
+    assert mask.tolist() == [False, True, False] and "y" in msgs[0]
+
+
+def test_periodogram_normalisation():
+    rng = np.random.default_rng(2)
+    x = 0.5 * rng.standard_normal(20000)
+    f, I = periodogram(x, 200.0)
+    assert abs(I[1:-1].mean() / (2 * 0.25 / 200.0) - 1) < 0.03
+
+
+@pytest.mark.skipif(not REAL.exists(), reason="the shared real trace is not beside this checkout")
+def test_real_trace_drive_fit_reproduces_the_measured_spectrum():
+    """load_imu -> detect_episodes -> drive fit (no FES: muscles from the defaults, J held; simplified
+    linearisation to keep the test short) -> the predicted spectrum against the episodes' Welch spectrum."""
+    imu = wj.load_imu(REAL)
+    eps = wj.detect_episodes(imu.t, imu.rate)
+    segs = [s for s in wj.episode_segments(eps) if s.duration >= 20.0][:1]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IdentifiabilityWarning)
+        res = wj.fit_whittle(imu, segments=segs, variant="simplified", progress=False)
+    chk = wj.spectrum_check(res, imu.t, imu.rate)
+    assert abs(chk["peak_model_hz"] - chk["peak_measured_hz"]) <= 0.25, chk["peak_model_hz"]
+    assert abs(chk["band_power_ratio"] - 1) <= 0.2, chk["band_power_ratio"]

@@ -1,0 +1,206 @@
+"""Frequency-domain (Whittle) likelihood of an angular-rate trace under a stochastic tremor drive.
+
+The drive's sample path is unknown; only its statistics (:class:`~wristjax.tremor.stochastic.TremorDrive`:
+peak f0 [Hz], half-width [Hz], rms [N·m]) are parameters.  At each *condition* (a constant FES
+co-activation (e_af, e_ae), e.g. FES off, or FES on at a point of C0) the wrist is linearised about its
+solved equilibrium (:func:`wristjax.linear.linearise`, the delayed reflex exact) and the model's
+**one-sided** angular-rate PSD is
+
+    S_ω(f) = |H_ω(j2πf)|² G(f) + 2 σ_g² / fs        [(rad/s)²/Hz],
+
+with H_ω the frequency response M_e -> ω (:func:`wristjax.linear.frequency_response`), G the drive's
+one-sided PSD (:func:`wristjax.tremor.stochastic.drive_psd`, continuous process) and σ_g the gyroscope's
+white noise [rad/s per sample] at the sampling rate fs (its one-sided PSD is 2σ_g²/fs).  ∫₀^{fs/2} S df
+is the rate's variance.  Aliasing of the rate above fs/2 is neglected (the rate's PSD falls as f⁻⁴ there).
+
+**Debiased Whittle** (Sykulski et al., Biometrika 106 (2019) 251).  A segment of N samples has the
+periodogram I_k = (2 / (fs N)) |Σ_n (x_n - x̄) e^{-2πikn/N}|² at f_k = k fs / N.  Its expectation is not
+S(f_k) but S blurred by the Fejér kernel; for a resonance of half-width w seen with bins df = fs/N the
+leakage into the peak's flanks is ≈ df / (π w) of the true value (13 % for w = 0.3 Hz, N = 8 s), which
+biases the half-width.  So the likelihood uses the exact expectation
+
+    Ī_k = (2/fs) [2 Re Σ_{τ=0}^{N-1} (1 - τ/N) c(τ) e^{-2πikτ/N} - c(0)] + 2σ_g²/fs,
+
+with c(τ) = ∫₀^{fs/2} |H_ω|² G cos(2πfτ/fs) df (trapezoid on ``n_grid`` + 1 points of [0, fs/2], one
+inverse FFT; lags beyond ``n_grid`` are dropped: the drive's correlation time 1/(2πw) is well below
+``n_grid``/fs).  The negative log-likelihood, summed over the segments' bins in ``band`` (default
+1-15 Hz: below 1 Hz the gyroscope's bias drift and the segment-mean removal are not modelled, above
+15 Hz there is only noise; at f = 0 only the bias, which Whittle therefore cannot identify), is
+
+    ℓ = Σ_segments Σ_k [log Ī_k + I_k / Ī_k].
+
+**Optimiser.**  ℓ is not a least-squares loss, but with the *deviance residuals*
+r_k = sign(u_k - 1) √(2 (u_k - log u_k - 1)), u_k = I_k / Ī_k, it is Σ r_k² / 2 + const exactly, and
+Jᵀr (J = ∂r/∂z) is its exact gradient; the Gauss-Newton matrix JᵀJ is the Fisher information
+Σ ∂log Ī ∂log Īᵀ reweighted per bin.  So the existing Levenberg-Marquardt (:mod:`.lm`: QR steps, step
+bound, best point kept) minimises ℓ with Fisher-scoring steps; standard errors come from the exact
+Hessian of ℓ (``jax.hessian``) at the optimum, in natural (SI) units (Laplace).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..linear import frequency_response, linearise
+from ..tremor.stochastic import TremorDrive, drive_psd
+
+__all__ = ["WHITTLE_BAND", "WhittleSegment", "periodogram", "model_rate_psd", "autocovariance_from_psd",
+           "expected_periodogram", "expected_welch", "deviance_residuals", "whittle_nll"]
+
+#: default frequency band of the likelihood [Hz]
+WHITTLE_BAND = (1.0, 15.0)
+
+
+@dataclass(frozen=True)
+class WhittleSegment:
+    """A stretch of a trace at one constant condition (SI units).
+
+    Attributes:
+        t_start, t_end: [s] on the trace's time axis (samples with t_start <= t < t_end).
+        e_af, e_ae: FES excitations of the flexor / extensor channel in [0, 1] (0, 0: no FES).
+        label: description (e.g. "FES off", "episode 3").
+    """
+
+    t_start: float
+    t_end: float
+    e_af: float = 0.0
+    e_ae: float = 0.0
+    label: str = ""
+
+    @property
+    def duration(self) -> float:
+        return self.t_end - self.t_start
+
+
+def periodogram(x, fs: float):
+    """One-sided periodogram of a segment, mean removed: I_k = 2 |X_k|² / (fs N) at f_k = k fs / N.
+
+    Args:
+        x: samples (N,) [U]; fs: sampling rate [Hz].
+
+    Returns:
+        (f, I): frequencies (N//2 + 1,) [Hz] and I [U²/Hz] (interior bins; E[I_k] = 2σ²/fs for
+        white noise of variance σ²).
+    """
+    x = np.asarray(x, float)
+    X = np.fft.rfft(x - x.mean())
+    return np.fft.rfftfreq(x.shape[0], 1.0 / fs), 2.0 * np.abs(X) ** 2 / (fs * x.shape[0])
+
+
+def model_rate_psd(params, drive: TremorDrive, e_af, e_ae, frequencies, *, gyro_noise=0.0, fs=None,
+                   variant: str = "full", u_h=None):
+    """The model's one-sided angular-rate PSD at given co-activations (module docstring).
+
+    Args:
+        params: unbatched :class:`~wristjax.params.Params` (may be traced).
+        drive: :class:`~wristjax.tremor.stochastic.TremorDrive` (scalar leaves).
+        e_af, e_ae: FES excitations, scalars or arrays of one shape ``B``.
+        frequencies: (F,) [Hz].
+        gyro_noise: gyroscope white noise σ_g [rad/s per sample]; needs ``fs``.
+        fs: sampling rate [Hz] of the noise term (None: no noise term).
+        variant: linearisation variant (:data:`wristjax.linear.LINEAR_VARIANTS`, not "reduced").
+        u_h: descending drive (scalar or (M,)).
+
+    Returns:
+        dict: ``psd`` ``B + (F,)`` [(rad/s)²/Hz] (with the noise term when ``fs`` is given),
+        ``H_omega`` complex ``B + (F,)`` [rad/(s·N·m)], ``drive_psd`` (F,) [(N·m)²/Hz], ``ok`` ``B``
+        (the equilibrium converged and the linearisation is at rest).
+    """
+    f = jnp.asarray(frequencies)
+    lin = linearise(params, e_af, e_ae, variant=variant, u_h=u_h)
+    H = frequency_response(lin, f)["omega"]
+    G = drive_psd(drive, f)
+    S = jnp.abs(H) ** 2 * G
+    if fs is not None:
+        S = S + 2.0 * jnp.asarray(gyro_noise) ** 2 / fs
+    return dict(psd=S, H_omega=H, drive_psd=G, ok=lin.ok)
+
+
+def autocovariance_from_psd(S_grid, fs: float, n_lags: int):
+    """c(τ) = ∫₀^{fs/2} S(f) cos(2π f τ / fs) df for τ = 0..n_lags-1 (trapezoid; one inverse FFT).
+
+    Args:
+        S_grid: one-sided PSD on the uniform grid f_m = m fs / (2 M), m = 0..M (..., M + 1).
+        fs: sampling rate [Hz]; n_lags: static int (lags beyond M are returned as 0).
+
+    Returns:
+        (..., n_lags) autocovariance at lags τ / fs [U²].
+    """
+    M = S_grid.shape[-1] - 1
+    df = fs / (2 * M)
+    c = df * M * jnp.fft.irfft(S_grid, n=2 * M, axis=-1)
+    L = min(int(n_lags), M)
+    c = c[..., :L]
+    if n_lags > L:
+        c = jnp.concatenate([c, jnp.zeros(c.shape[:-1] + (n_lags - L,), c.dtype)], axis=-1)
+    return c
+
+
+def expected_periodogram(c, n: int, bins, fs: float, noise_var=0.0):
+    """E[I_k] of an N-sample segment (mean not removed) from its autocovariance (module docstring).
+
+    Args:
+        c: autocovariance c(τ), τ = 0..n-1 (n,) (of the rate without the white noise).
+        n: segment length N (static); bins: integer bin indices k (K,) (static); fs [Hz].
+        noise_var: white-noise variance σ_g² [U²] (adds 2σ_g²/fs).
+
+    Returns:
+        (K,) expected periodogram [U²/Hz].
+    """
+    tau = jnp.arange(n)
+    a = (1.0 - tau / n) * c[:n]
+    A = jnp.fft.fft(a)[np.asarray(bins)]
+    return (2.0 / fs) * (2.0 * jnp.real(A) - a[0]) + 2.0 * noise_var / fs
+
+
+def expected_welch(c, n_segment: int, fs: float, noise_var=0.0):
+    """E of a Hann-windowed periodogram of ``n_segment`` samples (the Welch frames of
+    :func:`wristjax.signal.frame_spectra`), from the autocovariance c (>= n_segment lags).
+
+    Returns:
+        (f, P): (n_segment//2 + 1,) [Hz] and the expected one-sided PSD estimate [U²/Hz]
+        (the white noise adds 2σ²/fs exactly).
+    """
+    L = int(n_segment)
+    w = np.hanning(L + 2)[1:-1]  # the strictly positive Hann of frame_spectra
+    rw = np.correlate(w, w, mode="full")[L - 1:]  # Σ_t w_t w_{t+τ}, τ = 0..L-1
+    a = jnp.asarray(rw) * c[:L]
+    P = 2.0 * jnp.real(jnp.fft.rfft(a)) - a[0]
+    scale = np.full(L // 2 + 1, 2.0 / (fs * np.sum(w**2)))
+    scale[0] /= 2
+    if L % 2 == 0:
+        scale[-1] /= 2
+    return np.fft.rfftfreq(L, 1.0 / fs), P * jnp.asarray(scale) + 2.0 * noise_var / fs
+
+
+def deviance_residuals(I, E):
+    """r = sign(u - 1) √(2 (u - log u - 1)), u = I / E: Σ r² / 2 = Σ [log E + I/E] - Σ [log I + 1].
+
+    Smooth at u = 1 (series r ≈ (u - 1) √(1 - 2(u-1)/3 + (u-1)²/2)); NaN where E <= 0.
+    """
+    u = I / E
+    e = u - 1.0
+    small = jnp.abs(e) < 1e-3
+    e_safe = jnp.where(small, 1.0, e)
+    u_safe = jnp.where(small, 2.0, u)
+    d = u_safe - jnp.log(u_safe) - 1.0
+    big = jnp.sign(e_safe) * jnp.sqrt(2.0 * jnp.maximum(d, 0.0))
+    ser = e * jnp.sqrt(1.0 - 2.0 * e / 3.0 + 0.5 * e**2)
+    return jnp.where(E > 0, jnp.where(small, ser, big), jnp.nan)
+
+
+def whittle_nll(I, E):
+    """Σ [log E + I / E] (the Whittle negative log-likelihood up to a constant)."""
+    return jnp.sum(jnp.log(E) + I / E)
+
+
+def _check_band(band, fs):
+    lo, hi = (float(b) for b in band)
+    if not (0 < lo < hi <= fs / 2) or not (math.isfinite(lo) and math.isfinite(hi)):
+        raise ValueError(f"band must satisfy 0 < low < high <= fs/2 = {fs / 2:g} Hz, got {band}")
+    return lo, hi

@@ -1,0 +1,487 @@
+"""Fitting the model and an unknown stochastic tremor drive by the Whittle likelihood (issue 14, item 4).
+
+:func:`fit_whittle` (also ``wristjax.fit_whittle``) fits free model parameters (the names of
+:func:`wristjax.fit`: ``k_p``, ``b_p``, ``F0`` (a scale), ``F0[FCR]``, ``l_ts``, ``k_rfs`` ...) together
+with the drive's statistics and the gyroscope noise (:data:`WHITTLE_FIELDS`) to the periodograms of an
+angular-rate trace cut into segments of constant condition (:mod:`.whittle` gives the likelihood).
+
+Identifiability (stated in every result's ``assumptions``):
+
+* From kinematics alone J, the F0 scales, k_p, b_p and the drive's rms scale together exactly (the
+  equation of motion divided by a common factor; only gravity and the range-of-motion terms break it):
+  J is held at ``params0``'s value unless freed, and a fit freeing all of them is refused
+  (``ValueError`` naming them).
+* A gyroscope bias (and drift) changes only f ≈ 0: not identified by Whittle (refused as a free name).
+* A recording with **no FES condition** sees the wrist at one operating point only: the data give the
+  product |H_ω(f)|² G(f) there, so the muscle parameters (F0, k_p, b_p, tendon, reflex) trade off with
+  the drive's spectral shape and rms; hold them (the default free set is then the drive's f0,
+  half_width, rms and the gyroscope noise) and read the drive estimates as conditional on them.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..data.recordings import Recording
+from ..params import Params, default_params
+from ..progress import reporter
+from ..linear import frequency_response, linearise
+from ..tremor.stochastic import TremorDrive, drive_psd, fit_resonator_psd
+from . import lm
+from .problem import FreeParam, apply_free, natural, parse_free
+from .whittle_result import WhittleResult, build_result
+from .whittle import (WHITTLE_BAND, WhittleSegment, _check_band, autocovariance_from_psd, deviance_residuals,
+                      expected_periodogram, periodogram, whittle_nll)
+
+__all__ = ["WHITTLE_FIELDS", "SCALE_SYMMETRY", "WhittleProblem", "WhittleResult", "make_whittle_problem",
+           "fit_whittle", "recording_segments", "episode_segments", "check_scale_symmetry"]
+
+#: Whittle-only free names: (unit, default start)
+WHITTLE_FIELDS = {"drive_f0": ("Hz", 5.0), "drive_half_width": ("Hz", 0.3), "drive_rms": ("N m", 0.1),
+                  "gyro_noise": ("rad/s", 0.02)}
+#: the exact scale symmetry of kinematics-only data (module docstring)
+SCALE_SYMMETRY = ("J", "F0", "k_p", "b_p", "drive_rms")
+_NOT_WHITTLE = {"bias": "a gyroscope bias changes only f = 0, which the Whittle likelihood does not see",
+                "drift": "a bias drift lives below the band (f < 1 Hz) the Whittle likelihood uses",
+                "tremor_amplitude": "the sinusoidal drive belongs to wristjax.fit; use drive_rms",
+                "tremor_frequency": "the sinusoidal drive belongs to wristjax.fit; use drive_f0",
+                "tremor_phase": "a stochastic drive has no phase"}
+DEFAULT_FREE_FES = ("k_p", "b_p", "F0", "drive_f0", "drive_half_width", "drive_rms", "gyro_noise")
+DEFAULT_FREE_NO_FES = ("drive_f0", "drive_half_width", "drive_rms", "gyro_noise")
+
+
+# --------------------------------------------------------------------------------------
+# segments
+# --------------------------------------------------------------------------------------
+def recording_segments(recording: Recording, *, skip: float = 1.0, min_duration: float = 2.0) -> list:
+    """Constant-condition segments of a recording from its excitation columns.
+
+    A new segment starts at t[0] and wherever ``excitation_flexor`` / ``excitation_extensor``
+    change; its first ``skip`` seconds are dropped (the transient of the switch, and at t[0] the
+    wrist starting at rest while the drive is already stationary).  Segments shorter than
+    ``min_duration`` [s] after that are dropped.
+
+    Raises:
+        ValueError: pulse-train columns (the Whittle fit needs the excitation at each condition:
+            give ``excitation_*`` columns), bad ``skip``/``min_duration``, no segment left.
+    """
+    if not (skip >= 0 and min_duration > 0):
+        raise ValueError(f"skip must be >= 0 s and min_duration > 0 s, got {skip!r}, {min_duration!r}")
+    pulse = [k for k in recording.stim if k.startswith("amplitude_")]
+    if pulse:
+        raise ValueError(f"recording: column {pulse[0]!r} is a pulse train; the Whittle fit needs constant FES "
+                         f"excitations per segment (excitation_flexor / excitation_extensor columns)")
+    t = np.asarray(recording.t, float)
+    ef = np.asarray(recording.stim.get("excitation_flexor", np.zeros_like(t)), float)
+    ee = np.asarray(recording.stim.get("excitation_extensor", np.zeros_like(t)), float)
+    change = np.flatnonzero((np.diff(ef) != 0) | (np.diff(ee) != 0)) + 1
+    starts = np.concatenate([[0], change])
+    ends = np.concatenate([change, [t.size]])
+    dt = 1.0 / recording.sampling_rate
+    segs = []
+    for a, b in zip(starts, ends, strict=True):
+        t0, t1 = t[a] + skip, t[b - 1] + dt
+        if t1 - t0 >= min_duration - 1e-9:
+            on = ef[a] > 0 or ee[a] > 0
+            segs.append(WhittleSegment(float(t0), float(t1), float(ef[a]), float(ee[a]),
+                                       f"FES {'on' if on else 'off'} (e_af={ef[a]:.3g}, e_ae={ee[a]:.3g})"))
+    if not segs:
+        raise ValueError(f"recording: no constant-condition segment of >= {min_duration} s after skipping {skip} s")
+    return segs
+
+
+def episode_segments(episodes, *, e_af: float = 0.0, e_ae: float = 0.0, skip: float = 0.0,
+                     min_duration: float = 2.0) -> list:
+    """Segments from tremor episodes (:func:`wristjax.detect_episodes` or its ``.episodes``).
+
+    Args:
+        episodes: :class:`~wristjax.data.TremorEpisodes` or a sequence of
+            :class:`~wristjax.data.Episode`; e_af, e_ae: the (constant) FES of all of them (no FES: 0);
+        skip: seconds dropped at each start; min_duration: shorter segments are dropped [s].
+    """
+    eps = getattr(episodes, "episodes", episodes)
+    segs = [WhittleSegment(e.t_start_s + skip, e.t_end_s, float(e_af), float(e_ae), f"episode {i}")
+            for i, e in enumerate(eps) if e.t_end_s - e.t_start_s - skip >= min_duration - 1e-9]
+    if not segs:
+        raise ValueError(f"episodes: no tremor episode of >= {min_duration} s")
+    return segs
+
+
+# --------------------------------------------------------------------------------------
+# free parameters
+# --------------------------------------------------------------------------------------
+def check_scale_symmetry(names: Sequence[str], params0: Params) -> None:
+    """Refuse a free set holding the whole exact symmetry J, F0 (every muscle), k_p, b_p, drive_rms.
+
+    Raises:
+        ValueError: naming the parameters, when all of them are free.
+    """
+    s = set(names)
+    f0_all = "F0" in s or all(f"F0[{m}]" in s for m in params0.names)
+    if {"J", "k_p", "b_p", "drive_rms"} <= s and f0_all:
+        raise ValueError("free: J, F0, k_p, b_p and drive_rms are all free, but from kinematics alone they scale "
+                         "together exactly (the motion is unchanged when all are multiplied by one factor; only "
+                         "gravity and the range-of-motion terms break it): hold J at a measured or anthropometric "
+                         "value (leave 'J' out of free)")
+
+
+def _whittle_spec(free, params0, start, bounds, drive_start):
+    """FreeParam entries: model names through :func:`parse_free`, Whittle fields here."""
+    if isinstance(free, str):
+        free = [s.strip() for s in free.split(",") if s.strip()]
+    free = list(free)
+    for nm in free:
+        base = nm.split("[")[0].split("@")[0].strip()
+        if base in _NOT_WHITTLE:
+            raise ValueError(f"free: {nm!r} cannot be fitted by the Whittle likelihood: {_NOT_WHITTLE[base]}")
+    check_scale_symmetry(free, params0)
+    start, bounds = dict(start or {}), dict(bounds or {})
+    model = [n for n in free if n not in WHITTLE_FIELDS]
+    ms = {k: v for k, v in start.items() if k not in WHITTLE_FIELDS}
+    mb = {k: v for k, v in bounds.items() if k not in WHITTLE_FIELDS}
+    spec = parse_free(model, params0, 1, start=ms, bounds=mb) if model else []
+    for k in list(start) + list(bounds):
+        if k in WHITTLE_FIELDS and k not in free:
+            raise ValueError(f"bounds/start name {k!r} is not among the free parameters {free}")
+    for nm in free:
+        if nm in WHITTLE_FIELDS:
+            x0 = float(start.get(nm, drive_start[nm]))
+            if nm in bounds:
+                lo, hi = (float(b) for b in bounds[nm])
+                if not lo < x0 < hi:
+                    raise ValueError(f"start value {x0} of {nm!r} is not strictly inside its bounds ({lo}, {hi})")
+                spec.append(FreeParam(nm, "drive", nm, None, "logit", lo, hi, x0, WHITTLE_FIELDS[nm][0]))
+            else:
+                if not x0 > 0:
+                    raise ValueError(f"start value of {nm!r} must be > 0, got {x0}")
+                spec.append(FreeParam(nm, "drive", nm, None, "log", 0.0, np.inf, x0, WHITTLE_FIELDS[nm][0]))
+    order = {n: i for i, n in enumerate(free)}
+    spec.sort(key=lambda fp: order.get(fp.name, order.get(fp.name.split("[")[0], 0)))
+    return spec
+
+
+# --------------------------------------------------------------------------------------
+# the problem
+# --------------------------------------------------------------------------------------
+def _trace(data):
+    """(t, rate, fs, source) of a Recording, an ImuRecording or a (t, rate) pair."""
+    if isinstance(data, Recording):
+        return np.asarray(data.t, float), np.asarray(data.angular_rate, float), float(data.sampling_rate), data
+    if hasattr(data, "rate") and hasattr(data, "fs") and hasattr(data, "t"):
+        return np.asarray(data.t, float), np.asarray(data.rate, float), float(data.fs), data
+    if isinstance(data, (tuple, list)) and len(data) == 2:
+        t, x = (np.asarray(v, float) for v in data)
+        if t.ndim != 1 or x.shape != t.shape or t.size < 8:
+            raise ValueError(f"data: t and rate must be 1-D of one length >= 8, got {t.shape} and {x.shape}")
+        d = np.diff(t)
+        if not (np.all(d > 0) and np.ptp(d) <= 1e-6 * np.mean(d)):
+            raise ValueError("data: t must be uniformly sampled and strictly increasing")
+        return t, x, 1.0 / float(np.mean(d)), None
+    raise ValueError(f"data: expected a Recording, an ImuRecording or a (t, rate) pair, got {type(data).__name__}")
+
+
+@dataclass
+class WhittleProblem:
+    """Everything :func:`fit_whittle` needs (see :func:`make_whittle_problem`).
+
+    Functions of the natural free values x (P,): ``expected(x)`` -> (K,) the model's expected
+    periodogram Ī at every bin of every segment (NaN where an equilibrium failed), ``nll(x)`` the Whittle
+    negative log-likelihood; of the unconstrained z (P,): ``residuals(z)`` the deviance residuals (K,) and
+    ``res_jac(z)`` with their Jacobian (K, P).  ``I`` (K,) the periodogram ordinates, ``freq`` (K,) [Hz],
+    ``seg_index`` (K,) the segment of each bin.  The compiled functions take the data and ``params0`` as
+    arguments and are shared by every problem of the same structure (free names, conditions, segment
+    lengths and bins, grid, variant), so a study of many recordings compiles once.
+    """
+
+    spec: list
+    params0: Params
+    drive0: dict
+    segments: list
+    conditions: np.ndarray
+    seg_condition: list
+    fs: float
+    band: tuple
+    n_grid: int
+    variant: str
+    u_h: object
+    I: np.ndarray
+    freq: np.ndarray
+    seg_index: np.ndarray
+    seg_n: list
+    compiled: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def names(self) -> list:
+        return [fp.name for fp in self.spec]
+
+    @property
+    def z0(self) -> np.ndarray:
+        return np.array([fp.to_z(fp.start) for fp in self.spec])
+
+    def natural(self, z):
+        x, d = natural(jnp.asarray(z), self.spec)
+        return np.asarray(x), np.asarray(d)
+
+    def unpack(self, x):
+        """Natural x (P,) -> (Params, TremorDrive, gyro_noise [rad/s])."""
+        p, d = apply_free(jnp.asarray(x), self.spec, self.params0, self.drive0)
+        drv = TremorDrive(float(d["drive_f0"]), float(d["drive_half_width"]), float(d["drive_rms"]))
+        return p, drv, float(d["gyro_noise"])
+
+    def _args(self):
+        return (jnp.asarray(self.I), self.params0, {k: jnp.asarray(v) for k, v in self.drive0.items()})
+
+    def expected(self, x):
+        return self.compiled["expected"](jnp.asarray(x), *self._args())
+
+    def nll(self, x):
+        return self.compiled["nll"](jnp.asarray(x), *self._args())
+
+    def value_and_grad(self, x):
+        return self.compiled["value_and_grad"](jnp.asarray(x), *self._args())
+
+    def hessian(self, x):
+        return self.compiled["hessian"](jnp.asarray(x), *self._args())
+
+    def log_jacobian(self, x):
+        """∂ log Ī / ∂x (K, P): the Fisher information is its Gram matrix."""
+        return self.compiled["log_jac"](jnp.asarray(x), *self._args())
+
+    def residuals(self, z):
+        return self.compiled["residuals"](jnp.asarray(z), *self._args())
+
+    def lm_step(self, state, opts):
+        """One Levenberg-Marquardt iteration on the deviance residuals (compiled once per structure)."""
+        key = ("lm", opts)
+        if key not in self.compiled:
+            rj = self.compiled["res_jac_raw"]
+            self.compiled[key] = jax.jit(lambda st, I, p0, d0: lm.lm_update(lambda z: rj(z, I, p0, d0), st, opts))
+        return self.compiled[key](state, *self._args())
+
+
+_COMPILED: dict = {}
+
+
+def _compiled(spec, C, seg_cond, seg_shapes, fs, n_grid, n_max, variant, u_h):
+    """The jitted functions of one problem structure (cached by :data:`_COMPILED`)."""
+    key = (tuple((fp.name, fp.kind, fp.field, fp.index, fp.transform, fp.lo, fp.hi) for fp in spec),
+           tuple(map(tuple, C)), tuple(seg_cond), tuple((n, tuple(k)) for n, k in seg_shapes), fs, n_grid,
+           variant, None if u_h is None else tuple(np.ravel(u_h)))
+    if key in _COMPILED:
+        return _COMPILED[key]
+    fgrid = np.linspace(0.0, fs / 2, n_grid + 1)
+
+    def expected(xv, I, p0, d0):
+        p, d = apply_free(xv, spec, p0, d0)
+        drv = TremorDrive(d["drive_f0"], d["drive_half_width"], d["drive_rms"])
+        lin = linearise(p, C[:, 0], C[:, 1], variant=variant, u_h=u_h)
+        H = frequency_response(lin, jnp.asarray(fgrid))["omega"]
+        S = jnp.abs(H) ** 2 * drive_psd(drv, jnp.asarray(fgrid))
+        c = autocovariance_from_psd(S, fs, n_max)
+        E = jnp.concatenate([expected_periodogram(c[ci], n, k, fs, d["gyro_noise"] ** 2)
+                             for ci, (n, k) in zip(seg_cond, seg_shapes, strict=True)])
+        return jnp.where(jnp.all(lin.ok), E, jnp.nan)
+
+    def nll(xv, I, p0, d0):
+        return whittle_nll(I, expected(xv, I, p0, d0))
+
+    def residuals(z, I, p0, d0):
+        xv, _ = natural(z, spec)
+        return deviance_residuals(I, expected(xv, I, p0, d0))
+
+    def res_jac(z, I, p0, d0):
+        return residuals(z, I, p0, d0), jax.jacfwd(residuals)(z, I, p0, d0)
+
+    fns = dict(expected=jax.jit(expected), nll=jax.jit(nll), value_and_grad=jax.jit(jax.value_and_grad(nll)),
+               hessian=jax.jit(jax.hessian(nll)), residuals=jax.jit(residuals), res_jac_raw=res_jac,
+               log_jac=jax.jit(jax.jacfwd(lambda xv, I, p0, d0: jnp.log(expected(xv, I, p0, d0)))))
+    _COMPILED[key] = fns
+    return fns
+
+
+def _segment_data(t, x, fs, segments, band):
+    """Per segment: N, in-band bin indices, periodogram ordinates (numpy)."""
+    lo, hi = _check_band(band, fs)
+    out = []
+    for s in segments:
+        if not isinstance(s, WhittleSegment):
+            raise ValueError(f"segments: expected WhittleSegment entries, got {type(s).__name__}")
+        if not (0 <= s.e_af <= 1 and 0 <= s.e_ae <= 1):
+            raise ValueError(f"segments: {s.label or s}: excitations must lie in [0, 1]")
+        sel = (t >= s.t_start - 1e-9 / fs) & (t < s.t_end - 1e-9 / fs)
+        n = int(sel.sum())
+        if n < 16:
+            raise ValueError(f"segments: {s.label or s} holds {n} samples of the trace (need >= 16)")
+        xs = x[sel]
+        if not np.all(np.isfinite(xs)):
+            raise ValueError(f"segments: {s.label or s}: the rate has NaN/inf samples")
+        f, I = periodogram(xs, fs)
+        k = np.flatnonzero((f >= lo) & (f <= hi) & (np.arange(f.size) > 0) & (np.arange(f.size) < n / 2))
+        if k.size < 4:
+            raise ValueError(f"segments: {s.label or s}: fewer than 4 periodogram bins in band {band} Hz")
+        out.append((n, k, f[k], I[k], xs))
+    return out
+
+
+def _drive_start(t, x, fs, segdata, band):
+    """Data-driven starts: drive f0 / half-width from the resonator-shape fit of the pooled periodogram
+    (0.25 Hz smoothing), gyroscope noise from the bins above the band (or the band's lowest decile)."""
+    f_all = np.concatenate([d[2] for d in segdata])
+    I_all = np.concatenate([d[3] for d in segdata])
+    edges = np.arange(band[0], band[1] + 0.25, 0.25)
+    idx = np.digitize(f_all, edges)
+    fc = np.array([f_all[idx == i].mean() for i in np.unique(idx)])
+    Pc = np.array([I_all[idx == i].mean() for i in np.unique(idx)])
+    pk = fc[np.argmax(Pc)]
+    fitd = fit_resonator_psd(fc, Pc, (max(pk - 2.0, band[0]), min(pk + 2.0, band[1])))
+    f0 = fitd.f0 if np.isfinite(fitd.f0) and band[0] < fitd.f0 < band[1] else pk
+    hw = fitd.half_width if np.isfinite(fitd.half_width) and 0.02 < fitd.half_width < 3.0 else 0.3
+    hi_bins = []
+    for n, _, _, _, xs in segdata:
+        ff, II = periodogram(xs, fs)
+        hi_bins.append(II[(ff > band[1]) & (ff < 0.8 * fs / 2)])
+    hb = np.concatenate(hi_bins)
+    psd_noise = float(np.median(hb) / np.log(2)) if hb.size >= 8 else float(np.percentile(I_all, 10))
+    return dict(drive_f0=float(f0), drive_half_width=float(hw), drive_rms=0.1,
+                gyro_noise=float(np.sqrt(max(psd_noise, 1e-30) * fs / 2))), psd_noise
+
+
+def make_whittle_problem(data, params0: Params | None = None, *, segments=None, free=None, start=None, bounds=None,
+                         band=WHITTLE_BAND, skip: float = 1.0, variant: str = "full", u_h=None,
+                         n_grid: int = 4096) -> WhittleProblem:
+    """Build the Whittle fit problem (arguments as for :func:`fit_whittle`)."""
+    t, x, fs, src = _trace(data)
+    params0 = default_params() if params0 is None else params0
+    if not isinstance(params0, Params):
+        raise ValueError("params0 must be a wristjax Params")
+    if variant not in ("full", "simplified", "no_muscle"):
+        raise ValueError(f"variant must be 'full', 'simplified' or 'no_muscle', got {variant!r}")
+    if not (isinstance(n_grid, int) and n_grid >= 256):
+        raise ValueError(f"n_grid must be an int >= 256, got {n_grid!r}")
+    if segments is None:
+        if not isinstance(src, Recording):
+            raise ValueError("segments: give the segments (e.g. episode_segments(...)) for a trace that is not a "
+                             "Recording")
+        segments = recording_segments(src, skip=skip)
+    segments = list(segments)
+    segdata = _segment_data(t, x, fs, segments, band)
+    any_fes = any(s.e_af > 0 or s.e_ae > 0 for s in segments)
+    if free is None:
+        free = DEFAULT_FREE_FES if any_fes else DEFAULT_FREE_NO_FES
+    dstart, _ = _drive_start(t, x, fs, segdata, band)
+    spec = _whittle_spec(free, params0, start, bounds, dstart)
+    conds = sorted({(s.e_af, s.e_ae) for s in segments})
+    seg_cond = [conds.index((s.e_af, s.e_ae)) for s in segments]
+    C = np.asarray(conds, float)
+    # drive values not free are held at the data-driven starts (or the given start values)
+    drive0 = {k: float(v) for k, v in dstart.items()}
+    drive0.update({k: float(v) for k, v in (start or {}).items() if k in WHITTLE_FIELDS})
+    shapes = [(d[0], d[1]) for d in segdata]
+    fns = _compiled(spec, C, seg_cond, shapes, fs, n_grid, max(d[0] for d in segdata), variant, u_h)
+    prob = WhittleProblem(spec=spec, params0=params0, drive0=drive0, segments=segments, conditions=C,
+                          seg_condition=seg_cond, fs=fs, band=tuple(float(b) for b in band), n_grid=n_grid,
+                          variant=variant, u_h=u_h, I=np.concatenate([d[3] for d in segdata]),
+                          freq=np.concatenate([d[2] for d in segdata]),
+                          seg_index=np.concatenate([np.full(d[1].size, i) for i, d in enumerate(segdata)]),
+                          seg_n=[d[0] for d in segdata], compiled=fns)
+    if "drive_rms" in prob.names and "drive_rms" not in (start or {}):
+        _start_rms(prob)
+    return prob
+
+
+def _start_rms(prob: WhittleProblem):
+    """drive_rms start by matching the in-band power above the noise (Ī scales with rms²)."""
+    i = prob.names.index("drive_rms")
+    x0 = np.array([fp.start for fp in prob.spec])
+    x1 = x0.copy()
+    x1[i] = 1.0
+    E1 = np.asarray(prob.expected(x1))
+    sg = x0[prob.names.index("gyro_noise")] if "gyro_noise" in prob.names else prob.drive0["gyro_noise"]
+    noise = 2.0 * sg**2 / prob.fs
+    sig = np.sum(np.maximum(prob.I - noise, 0.0))
+    den = np.sum(E1 - noise)
+    if np.isfinite(den) and den > 0 and sig > 0:
+        fp = prob.spec[i]
+        prob.spec[i] = FreeParam(fp.name, fp.kind, fp.field, fp.index, fp.transform, fp.lo, fp.hi,
+                                 float(np.sqrt(sig / den)), fp.unit)
+
+
+# --------------------------------------------------------------------------------------
+# the fit
+# --------------------------------------------------------------------------------------
+def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None, start=None, bounds=None,
+                band=WHITTLE_BAND, skip: float = 1.0, variant: str = "full", u_h=None, n_grid: int = 4096,
+                n_steps: int = 60, max_step: float = 0.5, se_tol: float = 0.01, ftol: float = 1e-10,
+                rcond: float = 1e-6, progress=None, problem: WhittleProblem | None = None):
+    """Fit model parameters and an unknown stochastic tremor drive by the Whittle likelihood.
+
+    Args:
+        data: a :class:`~wristjax.data.Recording` (segments from its excitation columns by
+            :func:`recording_segments` unless given), an :class:`~wristjax.data.ImuRecording` or a
+            ``(t [s], rate [rad/s])`` pair (then ``segments`` is required).
+        params0: starting / held model parameters (default :func:`wristjax.default_params`).
+        segments: list of :class:`~wristjax.inference.whittle.WhittleSegment` (e.g.
+            :func:`episode_segments` of :func:`wristjax.detect_episodes`).
+        free: free names: model parameters as in :func:`wristjax.fit` (``k_p``, ``b_p``, ``F0`` scale,
+            ``F0[FCR]``, ``l_ts``, ``k_rfs`` ...; J is held unless named) and :data:`WHITTLE_FIELDS`
+            (``drive_f0`` [Hz], ``drive_half_width`` [Hz], ``drive_rms`` [N·m], ``gyro_noise`` [rad/s]).
+            Default: k_p, b_p, F0 and the four drive/noise names when a segment has FES, else only the
+            four drive/noise names (module docstring: what no FES cannot identify).
+        start, bounds: ``name -> value`` / ``name -> (lo, hi)`` (natural units).  The drive starts are
+            data-driven (resonator-shape fit of the pooled periodogram; rms by matching the band power;
+            noise from the bins above the band); model parameters start at ``params0``.
+        band: (low, high) [Hz] of the likelihood; skip: seconds dropped after each condition change
+            (only when the segments are derived from a Recording).
+        variant: linearisation variant ("full", "simplified", "no_muscle"); u_h: descending drive.
+        n_grid: frequency grid of the autocovariance (points on [0, fs/2]).
+        n_steps, max_step, se_tol, ftol: Levenberg-Marquardt options (:mod:`wristjax.inference.lm`).
+        rcond: relative eigenvalue of the scaled Hessian below which a direction counts as unidentified.
+        progress: callable(message) or False; problem: a prebuilt :class:`WhittleProblem`.
+
+    Returns:
+        :class:`~wristjax.inference.whittle_result.WhittleResult` (the best point seen, also when the fit
+        diverged: then ``status == "diverged"`` and a ``RuntimeWarning``).
+
+    Raises:
+        ValueError: bad data / segments / names (e.g. freeing J, F0, k_p, b_p and drive_rms together, or
+            a gyroscope bias).
+    """
+    t0 = time.time()
+    log = reporter(progress)
+    prob = problem or make_whittle_problem(data, params0, segments=segments, free=free, start=start,
+                                           bounds=bounds, band=band, skip=skip, variant=variant, u_h=u_h,
+                                           n_grid=n_grid)
+    if not (isinstance(n_steps, int) and n_steps >= 1):
+        raise ValueError(f"n_steps must be an int >= 1, got {n_steps!r}")
+    capped = tuple(fp.transform != "identity" for fp in prob.spec)
+    opts = lm.LMOptions(n_data=int(prob.I.size), max_step=float(max_step), capped=capped, se_tol=float(se_tol),
+                        ftol=float(ftol))
+    state = lm.lm_init(jnp.asarray(prob.z0), int(prob.I.size), opts)
+    hist, t_first = [], None
+    for k in range(n_steps):
+        state, info = prob.lm_step(state, opts)
+        if t_first is None:
+            jax.block_until_ready(state.best_f)
+            t_first = time.time() - t0
+        hist.append(float(info["f"]))
+        if (k + 1) % 10 == 0 or k == 0:
+            log(f"whittle fit step {k + 1}/{n_steps}  best mean deviance {float(state.best_f):.6g}")
+        if int(state.code) != lm.RUNNING:
+            break
+    code = int(state.code)
+    if not np.isfinite(float(state.best_f)):
+        raise ValueError("fit_whittle: the likelihood is NaN/inf at the start (an equilibrium failed or the "
+                         "starting drive is degenerate); check params0, start and the segments")
+    status = {lm.NONFINITE: "diverged", lm.STALLED: "stalled", lm.RUNNING: "max_steps"}.get(code, "converged")
+    message = lm.RESULT_NAMES[code] + f" after {len(hist)} steps"
+    if status == "diverged":
+        warnings.warn(f"fit_whittle: {message}; kept the best point", RuntimeWarning, stacklevel=2)
+    return build_result(prob, np.asarray(state.best_z), status=status, message=message, history=np.array(hist),
+                        t_start=t0, t_first_step=t_first, rcond=rcond)

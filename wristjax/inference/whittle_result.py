@@ -1,0 +1,236 @@
+"""The outcome of a Whittle fit (:func:`wristjax.fit_whittle`): estimates, Laplace errors, spectra, assumptions."""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import jax.numpy as jnp
+import numpy as np
+
+from ..params import Params
+from ..tremor.stochastic import TremorDrive
+from .uncertainty import IdentifiabilityWarning, hessian_uncertainty
+from ..signal import frame_spectra, spectral_peak
+from .whittle import autocovariance_from_psd, expected_welch, model_rate_psd
+
+__all__ = ["WhittleResult", "build_result", "spectrum_check"]
+
+
+@dataclass
+class WhittleResult:
+    """Outcome of :func:`wristjax.fit_whittle` (the interface the prescription consumes).
+
+    Attributes:
+        params: fitted :class:`~wristjax.params.Params` (held parameters from ``params0``).
+        drive: fitted :class:`~wristjax.tremor.stochastic.TremorDrive` (f0 [Hz], half_width [Hz], rms [N·m]).
+        gyro_noise: gyroscope white noise σ_g [rad/s per sample].
+        names, units: free parameter names (P,) and their SI units.
+        start, estimates: starting and fitted values (P,), natural (SI) units.
+        stderr: Laplace standard errors √diag(H⁻¹) (P,) from the exact Hessian H of the negative
+            log-likelihood (inf: not identified / no effect); ``cov`` (P, P), ``corr`` (P, P).
+        stderr_fisher: the same from the expected (Fisher) information Σ ∂log Ī ∂log Īᵀ (P,).
+        hessian: H (P, P) natural units; gradient: ∂ℓ/∂x at the optimum (P,).
+        nll, nll_start: Whittle negative log-likelihood at the optimum and at the start.
+        unidentifiable: identifiability messages ([] if none); assumptions: list of plain sentences.
+        segments: the :class:`~wristjax.inference.whittle.WhittleSegment` list; band [Hz]; fs [Hz].
+        freq, periodogram, expected, seg_index: per bin (K,): frequency [Hz], measured I, model Ī
+            [(rad/s)²/Hz], and the segment of the bin.
+        status ("converged", "stalled", "max_steps", "diverged"), message, n_steps, loss_history
+            (mean deviance per LM step), wall_time [s] (total), first_step_time [s] (compile + first
+            step), variant, u_h.
+    """
+
+    params: Params
+    drive: TremorDrive
+    gyro_noise: float
+    names: list
+    units: list
+    start: np.ndarray
+    estimates: np.ndarray
+    stderr: np.ndarray
+    cov: np.ndarray
+    corr: np.ndarray
+    stderr_fisher: np.ndarray
+    hessian: np.ndarray
+    gradient: np.ndarray
+    nll: float
+    nll_start: float
+    unidentifiable: list
+    assumptions: list
+    segments: list
+    band: tuple
+    fs: float
+    freq: np.ndarray
+    periodogram: np.ndarray
+    expected: np.ndarray
+    seg_index: np.ndarray
+    status: str
+    message: str
+    n_steps: int
+    loss_history: np.ndarray
+    wall_time: float
+    first_step_time: float
+    variant: str = "full"
+    u_h: object = None
+    extra: dict = field(default_factory=dict, repr=False)
+
+    def estimate(self, name: str) -> tuple:
+        """(estimate, stderr) of a free parameter by name (SI)."""
+        if name not in self.names:
+            raise ValueError(f"name {name!r} is not a free parameter of this fit ({self.names})")
+        i = self.names.index(name)
+        return float(self.estimates[i]), float(self.stderr[i])
+
+    def to_dict(self) -> dict:
+        """JSON-ready: ``fit`` ``{name: {estimate, stderr, unit}}``, drive, noise, status, assumptions."""
+        return dict(fit={n: dict(estimate=float(e), stderr=float(s), unit=u)
+                         for n, e, s, u in zip(self.names, self.estimates, self.stderr, self.units, strict=True)},
+                    drive=dict(f0_hz=float(self.drive.f0), half_width_hz=float(self.drive.half_width),
+                               rms_n_m=float(self.drive.rms)),
+                    gyro_noise_rad_s=self.gyro_noise, nll=self.nll, status=self.status, message=self.message,
+                    band_hz=list(self.band), segments=[dict(t_start_s=s.t_start, t_end_s=s.t_end, e_af=s.e_af,
+                                                            e_ae=s.e_ae, label=s.label) for s in self.segments],
+                    unidentifiable=list(self.unidentifiable), assumptions=list(self.assumptions))
+
+    def predicted_psd(self, frequencies, e_af=0.0, e_ae=0.0, *, with_noise: bool = True) -> np.ndarray:
+        """The fitted model's one-sided angular-rate PSD [(rad/s)²/Hz] at a co-activation, (…, F).
+
+        Args:
+            frequencies: (F,) [Hz]; e_af, e_ae: FES excitations (scalars or one shape ``B``);
+            with_noise: include the gyroscope noise 2σ_g²/fs.
+        """
+        out = model_rate_psd(self.params, self.drive, e_af, e_ae, jnp.asarray(frequencies),
+                             gyro_noise=self.gyro_noise, fs=self.fs if with_noise else None, variant=self.variant,
+                             u_h=self.u_h)
+        return np.asarray(out["psd"])
+
+    def table(self, truth: dict | None = None) -> str:
+        """Markdown table: parameter, unit, start, estimate ± s.e. (Hessian), Fisher s.e. (and truth)."""
+        out = ["| parameter | unit | start | estimate ± s.e. | Fisher s.e. |" + (" true |" if truth else ""),
+               "|---|---|---|---|---|" + ("---|" if truth else "")]
+        for i, n in enumerate(self.names):
+            row = (f"| `{n}` | {self.units[i]} | {self.start[i]:.5g} | {self.estimates[i]:.5g} ± "
+                   f"{self.stderr[i]:.2g} | {self.stderr_fisher[i]:.2g} |")
+            if truth:
+                tv = truth.get(n)
+                row += f" {tv:.5g} |" if tv is not None else " - |"
+            out.append(row)
+        return "\n".join(out)
+
+    def summary(self) -> str:
+        """Status, likelihood, the identifiability messages and the assumptions."""
+        lines = [f"status: {self.status} ({self.message})",
+                 f"Whittle NLL {self.nll:.6g} (start {self.nll_start:.6g}), {self.freq.size} bins in "
+                 f"{self.band[0]:g}-{self.band[1]:g} Hz over {len(self.segments)} segment(s); {self.wall_time:.1f} s"]
+        lines += [f"not identifiable: {u}" for u in self.unidentifiable]
+        lines += [f"assumption: {a}" for a in self.assumptions]
+        return "\n".join(lines)
+
+
+def _assumptions(prob) -> list:
+    names = set(prob.names)
+    p0 = prob.params0
+    fes = any(s.e_af > 0 or s.e_ae > 0 for s in prob.segments)
+    out = []
+    if "J" not in names:
+        out.append(f"J held at {float(p0.joint.J):.6g} kg m^2 (params0): from kinematics alone J, the F0 scales, "
+                   f"k_p, b_p and the drive rms scale together exactly, so J must come from elsewhere")
+    held = [n for n in ("F0", "k_p", "b_p") if n not in names and not any(m.startswith(n + "[") for m in names)]
+    if held:
+        out.append("held at params0 (not fitted): " + ", ".join(held) + "; every other model parameter too")
+    if not fes:
+        out.append("no FES condition: the data give only |H_w(f)|^2 G(f) at one operating point; the muscle "
+                   "parameters (F0, k_p, b_p, tendon, reflex) cannot be told apart from the drive's spectral "
+                   "shape and rms, so they come from params0 and the drive estimates are conditional on them")
+    for c in prob.conditions:
+        out.append(f"condition e_af={c[0]:.4g}, e_ae={c[1]:.4g}: linearised about its solved equilibrium "
+                   f"(variant {prob.variant}, u_h={prob.u_h if prob.u_h is not None else 0})")
+    out.append(f"Whittle likelihood over {prob.band[0]:g}-{prob.band[1]:g} Hz (debiased: the exact expected "
+               f"periodogram of each segment); gyroscope bias and drift are not identified (they live at f ~ 0)")
+    out.append("the drive is a stationary resonator-filtered white noise (TremorDrive) within each segment")
+    return out
+
+
+def build_result(prob, z_best, *, status, message, history, t_start, t_first_step, rcond) -> WhittleResult:
+    """Uncertainty (exact Hessian and Fisher), spectra and assumptions at the best point."""
+    x_best, dxdz = prob.natural(z_best)
+    xj = jnp.asarray(x_best)
+    nll, g = prob.value_and_grad(xj)
+    H = np.asarray(prob.hessian(xj))
+    unc = hessian_uncertainty(H, np.asarray(g), dxdz, prob.names, rcond)
+    L = np.asarray(prob.log_jacobian(xj))
+    F = L.T @ L
+    try:
+        se_f = np.sqrt(np.clip(np.diag(np.linalg.inv(F)), 0, None))
+    except np.linalg.LinAlgError:
+        se_f = np.full(len(prob.names), np.inf)
+    se_f = np.where(unc["zero"], np.inf, se_f)
+    if unc["messages"]:
+        warnings.warn("wristjax.fit_whittle: poorly identified parameters: " + " | ".join(unc["messages"]),
+                      IdentifiabilityWarning, stacklevel=3)
+    x0 = np.array([fp.start for fp in prob.spec])
+    nll0 = float(prob.nll(x0))
+    params, drive, noise = prob.unpack(x_best)
+    E = np.asarray(prob.expected(xj))
+    return WhittleResult(params=params, drive=drive, gyro_noise=noise, names=prob.names,
+                         units=[fp.unit for fp in prob.spec], start=x0, estimates=np.asarray(x_best),
+                         stderr=unc["se"], cov=unc["cov"], corr=unc["corr"], stderr_fisher=se_f, hessian=H,
+                         gradient=np.asarray(g), nll=float(nll), nll_start=nll0, unidentifiable=unc["messages"],
+                         assumptions=_assumptions(prob), segments=list(prob.segments), band=prob.band, fs=prob.fs,
+                         freq=prob.freq, periodogram=prob.I, expected=E, seg_index=prob.seg_index, status=status,
+                         message=message, n_steps=int(len(history)), loss_history=history,
+                         wall_time=time.time() - t_start, first_step_time=float(t_first_step or 0.0),
+                         variant=prob.variant, u_h=prob.u_h)
+
+
+def spectrum_check(result: WhittleResult, t, rate, *, segments=None, segment_s: float = 8.0,
+                   power_band=(3.0, 8.0), peak_band=(3.0, 8.0), n_grid: int = 4096) -> dict:
+    """The fitted model's angular-rate spectrum against the measured Welch spectrum of the segments.
+
+    Measured: Hann frames of ``segment_s`` (50 % overlap, :func:`wristjax.signal.frame_spectra`) of every
+    segment pooled into one mean PSD.  Model: the exact expectation of that same estimate (each frame's
+    condition, the fitted parameters, the gyroscope noise; :func:`~wristjax.inference.whittle.expected_welch`).
+    Both peaks by :func:`wristjax.signal.spectral_peak` on the same bins in ``peak_band``; band power
+    Σ P df over ``power_band``.
+
+    Args:
+        result: :class:`WhittleResult`; t [s], rate [rad/s]: the trace (N,);
+        segments: default ``result.segments``; segment_s: Welch frame [s] (shortened to the shortest
+            segment); power_band, peak_band: [Hz]; n_grid: autocovariance grid (points on [0, fs/2]).
+
+    Returns:
+        dict: ``f`` [Hz], ``measured``, ``model`` [(rad/s)²/Hz], ``peak_measured_hz``, ``peak_model_hz``,
+        ``band_power_measured``, ``band_power_model`` [(rad/s)²], ``band_power_ratio`` (model / measured),
+        ``n_frames``.
+    """
+    t, x = np.asarray(t, float), np.asarray(rate, float)
+    fs = result.fs
+    segs = list(result.segments if segments is None else segments)
+    sel = [(t >= s.t_start - 1e-9 / fs) & (t < s.t_end - 1e-9 / fs) for s in segs]
+    seg = min(float(segment_s), min(m.sum() for m in sel) / fs)
+    L = int(round(seg * fs))
+    fgrid = np.linspace(0.0, fs / 2, n_grid + 1)
+    frames, weights, conds = [], [], {}
+    for s, m in zip(segs, sel, strict=True):
+        _, f, P = frame_spectra(x[m], fs, seg, seg / 2)
+        frames.append(P)
+        key = (s.e_af, s.e_ae)
+        conds[key] = conds.get(key, 0) + P.shape[0]
+    measured = np.concatenate(frames).mean(axis=0)
+    model = np.zeros_like(measured)
+    for (ef, ee), nfr in conds.items():
+        S = result.predicted_psd(fgrid, ef, ee, with_noise=False)
+        c = autocovariance_from_psd(jnp.asarray(S), fs, L)
+        _, P = expected_welch(c, L, fs, result.gyro_noise**2)
+        model += np.asarray(P) * nfr
+    model /= sum(conds.values())
+    df = f[1] - f[0]
+    pb = (f >= power_band[0]) & (f <= power_band[1])
+    bp_m, bp_x = float(np.sum(measured[pb]) * df), float(np.sum(model[pb]) * df)
+    return dict(f=f, measured=measured, model=model,
+                peak_measured_hz=float(spectral_peak(f, measured, *peak_band)),
+                peak_model_hz=float(spectral_peak(f, model, *peak_band)),
+                band_power_measured=bp_m, band_power_model=bp_x, band_power_ratio=bp_x / bp_m,
+                n_frames=int(sum(conds.values())), segment_s=seg)
