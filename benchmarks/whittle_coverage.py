@@ -1,21 +1,24 @@
 """Coverage of the Whittle fit's Laplace intervals on synthetic recordings with a stochastic drive (issue 14 item 4).
 
-Run:  ``python benchmarks/whittle_coverage.py [n_seeds] [n_sinusoid_seeds]``  (default 20 and 3) from the
-repository root; writes ``benchmarks/results/whittle_coverage.json`` and ``.md`` (and one JSON line per
-seed on stdout as it goes).
+Run:  ``python benchmarks/whittle_coverage.py [n_seeds]``  (default 20) from the repository root; writes
+``benchmarks/results/whittle_coverage.json`` and ``.md`` (one JSON line per seed on stdout as it goes).
+``python benchmarks/whittle_coverage.py sinusoid [n_seeds]`` (default 2) fits the first seeds' recordings
+with today's sinusoid fit into ``whittle_coverage_sinusoid.json``, which the ``.md`` then includes (rerun
+the first command, or ``python benchmarks/whittle_coverage.py report``, to rewrite it).
 
 Per seed (``numpy`` generator seeded with the seed): true parameters = defaults with k_p, b_p and the F0
 scale each 10-30 % off (random sign), a stochastic drive (:class:`wristjax.TremorDrive`) with f0, half-width
-and rms each 10-30 % off the nominal (5 Hz, 0.3 Hz, 0.02 N·m); a 16 s recording at 100 Hz of the full model
-(dt = 0.2 ms), FES off for 8 s, then on at the point u_c0 = 0.5 of the default parameters' zero-torque curve
+and rms each 10-30 % off the nominal (5 Hz, 0.3 Hz, 0.02 N·m); a 16 s recording at 100 Hz of the
+``VARIANT`` model (dt = 0.2 ms; "simplified": see VARIANT for why not "full"), FES off for 8 s, then on at the point u_c0 = 0.5 of the default parameters' zero-torque curve
 (:func:`wristjax.zero_torque_curve`, :func:`wristjax.f0`), gyroscope noise 0.02 rad/s, bias 0.01 rad/s with
 the default random-walk drift 0.002 rad/s/√s (:func:`wristjax.synthetic_recording`).  Whittle fit
-(:func:`wristjax.fit_whittle`, full model linearised, 1-15 Hz, first second after each switch dropped) from
+(:func:`wristjax.fit_whittle`, the same variant linearised, 1-15 Hz, first second after each switch dropped) from
 the default parameters and the data-driven drive start, J held at its true (= default) value.  Per free
 parameter: the fraction of seeds whose truth lies inside estimate ± 2 s.e. and the mean and rms of the error
 in s.e.  The same recordings are also fitted (first ``n_sinusoid_seeds``) with today's sinusoid fit
 (:func:`wristjax.fit`, LM, free J-held k_p, b_p, F0, tremor amplitude / frequency / phase and bias; frequency
-start at the spectral peak), at dt = 1 ms... not possible with the 25.8 ms delay, so at dt = 0.2 ms.
+start at the spectral peak; dt = 0.2 ms as the recordings; 20 LM steps at most: each step is 8 forward-mode
+simulations of 16 s of the full model).
 """
 
 from __future__ import annotations
@@ -45,6 +48,11 @@ FREE = ["k_p", "b_p", "F0", "drive_f0", "drive_half_width", "drive_rms", "gyro_n
 REPORT = ["k_p", "b_p", "F0", "drive_f0", "drive_half_width", "drive_rms"]
 SIN_FREE = ["k_p", "b_p", "F0", "tremor_amplitude", "tremor_frequency", "tremor_phase", "bias"]
 DURATION, FS, T_SWITCH, U_C0 = 16.0, 100.0, 8.0, 0.5
+#: model variant of the recordings and of the fits.  "simplified", not "full": on the shared 2-core machine
+#: (load ~10 while this ran) the full model's Hessian alone took 256 s to compile and 4 s per call, and a
+#: 20-seed full-model study did not finish its first seed in 13 minutes; the full model works the same way
+#: (tests/test_whittle.py, benchmarks/bench_whittle.py) but its study is left for a quiet machine.
+VARIANT = "simplified"
 NOISE, BIAS = 0.02, 0.01
 
 
@@ -59,7 +67,8 @@ def make_case(seed, p0, e_af, e_ae):
     drive = wj.TremorDrive(NOMINAL_DRIVE["f0"] * f1, NOMINAL_DRIVE["half_width"] * f2, NOMINAL_DRIVE["rms"] * f3)
     prot = sinusoid_protocol(duration=DURATION, tremor_amplitude=0.0, steps=((0.0, 0.0, 0.0), (T_SWITCH, e_af, e_ae)),
                              sampling_rate=FS)
-    rec = synthetic_recording(p_true, prot, jax.random.PRNGKey(seed), noise_std=NOISE, bias=BIAS, tremor_drive=drive)
+    rec = synthetic_recording(p_true, prot, jax.random.PRNGKey(seed), noise_std=NOISE, bias=BIAS, tremor_drive=drive,
+                              variant=VARIANT)
     truth = dict(k_p=float(p_true.joint.k_p), b_p=float(p_true.joint.b_p), F0=float(fF), drive_f0=float(drive.f0),
                  drive_half_width=float(drive.half_width), drive_rms=float(drive.rms), gyro_noise=NOISE)
     return rec, truth
@@ -67,9 +76,7 @@ def make_case(seed, p0, e_af, e_ae):
 
 def whittle_case(rec, truth, p0, problem_cache):
     t0 = time.time()
-    prob = make_whittle_problem(rec, p0, free=FREE)
-    if problem_cache:  # reuse the compiled functions: same shapes, new data (the closures read prob.I)
-        pass
+    prob = make_whittle_problem(rec, p0, free=FREE, variant=VARIANT)  # compiled once per structure (cached)
     res = wj.fit_whittle(rec, p0, problem=prob, progress=False)
     row = dict(status=res.status, n_steps=res.n_steps, wall_s=time.time() - t0, first_step_s=res.first_step_time,
                nll=res.nll)
@@ -82,7 +89,7 @@ def whittle_case(rec, truth, p0, problem_cache):
 
 def sinusoid_case(rec, truth, p0):
     t0 = time.time()
-    res = wj.fit(rec, p0, free=SIN_FREE, method="lm", progress=False)
+    res = wj.fit(rec, p0, free=SIN_FREE, method="lm", progress=False, n_steps=20, variant=VARIANT)
     row = dict(status=res.status, n_steps=res.n_steps, wall_s=time.time() - t0, loss=res.loss)
     for n in ("k_p", "b_p", "F0"):
         i = res.names.index(n)
@@ -122,44 +129,71 @@ def markdown(summary, sin_summary, meta):
     return "\n".join(lines)
 
 
-def main(n_seeds=20, n_sin=3):
+def main(n_seeds=20):
     p0 = wj.default_params()
     cv = wj.zero_torque_curve(p0)
     e_af, e_ae = (float(v) for v in wj.f0(cv, U_C0))
-    rows, sin_rows = [], []
+    rows = []
     t_all = time.time()
     for seed in range(n_seeds):
+        t0 = time.time()
         rec, truth = make_case(seed, p0, e_af, e_ae)
+        t_sim = time.time() - t0
         row = whittle_case(rec, truth, p0, None)
-        row["seed"] = seed
+        row["seed"], row["simulate_s"] = seed, t_sim
         rows.append(row)
         print(json.dumps({"seed": seed, **{n: round(row[n]["z"], 3) for n in REPORT}, "status": row["status"],
-                          "steps": row["n_steps"], "wall_s": round(row["wall_s"], 1)}), flush=True)
-        if seed < n_sin:
-            srow = sinusoid_case(rec, truth, p0)
-            srow["seed"] = seed
-            sin_rows.append(srow)
-            print(json.dumps({"seed": seed, "sinusoid": {n: round(srow[n]["z"], 3) for n in ("k_p", "b_p", "F0")},
-                              "status": srow["status"], "wall_s": round(srow["wall_s"], 1)}), flush=True)
-    summary = summarise(rows, REPORT + ["gyro_noise"])
-    sin_summary = summarise(sin_rows, ["k_p", "b_p", "F0"]) if sin_rows else {}
+                          "steps": row["n_steps"], "wall_s": round(row["wall_s"], 1), "sim_s": round(t_sim, 1)}),
+              flush=True)
     w = [r["wall_s"] for r in rows]
-    meta = dict(n_seeds=n_seeds, n_sin=len(sin_rows), C0_point=dict(u_c0=U_C0, e_af=e_af, e_ae=e_ae),
-                setup=(f"16 s at 100 Hz, full model (dt 0.2 ms), FES off 0-8 s then on at u_c0 = {U_C0} of the default "
+    meta = dict(n_seeds=n_seeds, C0_point=dict(u_c0=U_C0, e_af=e_af, e_ae=e_ae),
+                setup=(f"16 s at 100 Hz, {VARIANT} model (dt 0.2 ms; recordings and fits), FES off 0-8 s then on at u_c0 = {U_C0} of the default "
                        f"C0 (e_af = {e_af:.4f}, e_ae = {e_ae:.4f}); gyro noise {NOISE} rad/s + bias {BIAS} rad/s "
                        f"(random-walk drift 0.002 rad/s/sqrt(s)); k_p, b_p, F0 scale and drive f0, half-width, rms "
                        f"(nominal 5 Hz, 0.3 Hz, 0.02 N m) each 10-30 % off; J held at its true value; Whittle "
                        f"1-15 Hz, first 1 s after t = 0 and after the switch dropped; LM from the defaults."),
                 timing=(f"Whittle fit wall time per seed median {np.median(w):.1f} s (first seed {w[0]:.1f} s incl. "
-                        f"compile); sinusoid fit per seed "
-                        + (f"median {np.median([r['wall_s'] for r in sin_rows]):.1f} s" if sin_rows else "n/a")
-                        + f"; total {time.time() - t_all:.0f} s"))
+                        f"compile); total {time.time() - t_all:.0f} s"))
     OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "whittle_coverage.json").write_text(json.dumps(dict(meta=meta, summary=summary, sinusoid=sin_summary,
-                                                               rows=rows, sinusoid_rows=sin_rows), indent=1))
-    (OUT / "whittle_coverage.md").write_text(markdown(summary, sin_summary, meta))
-    print(markdown(summary, sin_summary, meta))
+    (OUT / "whittle_coverage.json").write_text(json.dumps(dict(meta=meta, summary=summarise(rows, REPORT + ["gyro_noise"]),
+                                                               rows=rows), indent=1))
+    report()
+
+
+def sinusoid(n_seeds=2):
+    p0 = wj.default_params()
+    cv = wj.zero_torque_curve(p0)
+    e_af, e_ae = (float(v) for v in wj.f0(cv, U_C0))
+    rows = []
+    for seed in range(n_seeds):
+        rec, truth = make_case(seed, p0, e_af, e_ae)
+        row = sinusoid_case(rec, truth, p0)
+        row["seed"] = seed
+        rows.append(row)
+        print(json.dumps({"seed": seed, "sinusoid": {n: round(row[n]["z"], 3) for n in ("k_p", "b_p", "F0")},
+                          "status": row["status"], "wall_s": round(row["wall_s"], 1)}), flush=True)
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "whittle_coverage_sinusoid.json").write_text(json.dumps(dict(summary=summarise(rows, ["k_p", "b_p", "F0"]),
+                                                                        rows=rows), indent=1))
+    report()
+
+
+def report():
+    d = json.loads((OUT / "whittle_coverage.json").read_text())
+    sp = OUT / "whittle_coverage_sinusoid.json"
+    sin = json.loads(sp.read_text()) if sp.exists() else dict(summary={}, rows=[])
+    d["meta"]["n_sin"] = len(sin["rows"])
+    if sin["rows"]:
+        d["meta"]["timing"] += f"; sinusoid fit per seed median {np.median([r['wall_s'] for r in sin['rows']]):.0f} s"
+    md = markdown(d["summary"], sin["summary"], d["meta"])
+    (OUT / "whittle_coverage.md").write_text(md)
+    print(md)
 
 
 if __name__ == "__main__":
-    main(*(int(a) for a in sys.argv[1:3]))
+    if sys.argv[1:2] == ["sinusoid"]:
+        sinusoid(*(int(a) for a in sys.argv[2:3]))
+    elif sys.argv[1:2] == ["report"]:
+        report()
+    else:
+        main(*(int(a) for a in sys.argv[1:2]))

@@ -330,18 +330,20 @@ def _segment_data(t, x, fs, segments, band):
     return out
 
 
-def _drive_start(t, x, fs, segdata, band):
+def _drive_start(t, x, fs, segdata, band, peak_band):
     """Data-driven starts: drive f0 / half-width from the resonator-shape fit of the pooled periodogram
-    (0.25 Hz smoothing), gyroscope noise from the bins above the band (or the band's lowest decile)."""
+    (0.25 Hz smoothing) around its largest value in ``peak_band``, gyroscope noise from the bins above
+    the band (or the band's lowest decile)."""
     f_all = np.concatenate([d[2] for d in segdata])
     I_all = np.concatenate([d[3] for d in segdata])
     edges = np.arange(band[0], band[1] + 0.25, 0.25)
     idx = np.digitize(f_all, edges)
     fc = np.array([f_all[idx == i].mean() for i in np.unique(idx)])
     Pc = np.array([I_all[idx == i].mean() for i in np.unique(idx)])
-    pk = fc[np.argmax(Pc)]
+    inb = (fc >= peak_band[0]) & (fc <= peak_band[1])
+    pk = fc[inb][np.argmax(Pc[inb])] if inb.any() else fc[np.argmax(Pc)]
     fitd = fit_resonator_psd(fc, Pc, (max(pk - 2.0, band[0]), min(pk + 2.0, band[1])))
-    f0 = fitd.f0 if np.isfinite(fitd.f0) and band[0] < fitd.f0 < band[1] else pk
+    f0 = fitd.f0 if np.isfinite(fitd.f0) and abs(fitd.f0 - pk) < 1.0 else pk
     hw = fitd.half_width if np.isfinite(fitd.half_width) and 0.02 < fitd.half_width < 3.0 else 0.3
     hi_bins = []
     for n, _, _, _, xs in segdata:
@@ -355,7 +357,7 @@ def _drive_start(t, x, fs, segdata, band):
 
 def make_whittle_problem(data, params0: Params | None = None, *, segments=None, free=None, start=None, bounds=None,
                          band=WHITTLE_BAND, skip: float = 1.0, variant: str = "full", u_h=None,
-                         n_grid: int = 4096) -> WhittleProblem:
+                         n_grid: int = 4096, peak_band=(3.0, 8.0)) -> WhittleProblem:
     """Build the Whittle fit problem (arguments as for :func:`fit_whittle`)."""
     t, x, fs, src = _trace(data)
     params0 = default_params() if params0 is None else params0
@@ -375,7 +377,7 @@ def make_whittle_problem(data, params0: Params | None = None, *, segments=None, 
     any_fes = any(s.e_af > 0 or s.e_ae > 0 for s in segments)
     if free is None:
         free = DEFAULT_FREE_FES if any_fes else DEFAULT_FREE_NO_FES
-    dstart, _ = _drive_start(t, x, fs, segdata, band)
+    dstart, _ = _drive_start(t, x, fs, segdata, band, peak_band)
     spec = _whittle_spec(free, params0, start, bounds, dstart)
     conds = sorted({(s.e_af, s.e_ae) for s in segments})
     seg_cond = [conds.index((s.e_af, s.e_ae)) for s in segments]
@@ -418,7 +420,7 @@ def _start_rms(prob: WhittleProblem):
 # --------------------------------------------------------------------------------------
 def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None, start=None, bounds=None,
                 band=WHITTLE_BAND, skip: float = 1.0, variant: str = "full", u_h=None, n_grid: int = 4096,
-                n_steps: int = 60, max_step: float = 0.5, se_tol: float = 0.01, ftol: float = 1e-10,
+                peak_band=(3.0, 8.0), n_steps: int = 60, max_step: float = 0.5, se_tol: float = 0.01, ftol: float = 1e-10,
                 rcond: float = 1e-6, progress=None, problem: WhittleProblem | None = None):
     """Fit model parameters and an unknown stochastic tremor drive by the Whittle likelihood.
 
@@ -441,6 +443,8 @@ def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None
             (only when the segments are derived from a Recording).
         variant: linearisation variant ("full", "simplified", "no_muscle"); u_h: descending drive.
         n_grid: frequency grid of the autocovariance (points on [0, fs/2]).
+        peak_band: (low, high) [Hz] searched for the spectral peak that starts ``drive_f0`` (the tremor
+            band; movement power below it is not a tremor peak).
         n_steps, max_step, se_tol, ftol: Levenberg-Marquardt options (:mod:`wristjax.inference.lm`).
         rcond: relative eigenvalue of the scaled Hessian below which a direction counts as unidentified.
         progress: callable(message) or False; problem: a prebuilt :class:`WhittleProblem`.
@@ -457,7 +461,7 @@ def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None
     log = reporter(progress)
     prob = problem or make_whittle_problem(data, params0, segments=segments, free=free, start=start,
                                            bounds=bounds, band=band, skip=skip, variant=variant, u_h=u_h,
-                                           n_grid=n_grid)
+                                           n_grid=n_grid, peak_band=peak_band)
     if not (isinstance(n_steps, int) and n_steps >= 1):
         raise ValueError(f"n_steps must be an int >= 1, got {n_steps!r}")
     capped = tuple(fp.transform != "identity" for fp in prob.spec)
