@@ -9,7 +9,8 @@ the first command, or ``python benchmarks/whittle_coverage.py report``, to rewri
 Per seed (``numpy`` generator seeded with the seed): true parameters = defaults with k_p, b_p and the F0
 scale each 10-30 % off (random sign), a stochastic drive (:class:`wristjax.TremorDrive`) with f0, half-width
 and rms each 10-30 % off the nominal (5 Hz, 0.3 Hz, 0.02 N·m); a 16 s recording at 100 Hz of the
-``VARIANT`` model (dt = 0.2 ms; "simplified": see VARIANT for why not "full"), FES off for 8 s, then on at the point u_c0 = 0.5 of the default parameters' zero-torque curve
+``VARIANT`` model (dt = 0.2 ms; "simplified": see VARIANT for why not "full"), FES off for 8 s, then on
+at the point u_c0 = 0.5 of the default parameters' zero-torque curve
 (:func:`wristjax.zero_torque_curve`, :func:`wristjax.f0`), gyroscope noise 0.02 rad/s, bias 0.01 rad/s with
 the default random-walk drift 0.002 rad/s/√s (:func:`wristjax.synthetic_recording`).  Whittle fit
 (:func:`wristjax.fit_whittle`, the same variant linearised, 1-15 Hz, first second after each switch dropped) from
@@ -18,7 +19,7 @@ parameter: the fraction of seeds whose truth lies inside estimate ± 2 s.e. and 
 in s.e.  The same recordings are also fitted (first ``n_sinusoid_seeds``) with today's sinusoid fit
 (:func:`wristjax.fit`, LM, free J-held k_p, b_p, F0, tremor amplitude / frequency / phase and bias; frequency
 start at the spectral peak; dt = 0.2 ms as the recordings; 20 LM steps at most: each step is 8 forward-mode
-simulations of 16 s of the full model).
+simulations of 16 s).
 """
 
 from __future__ import annotations
@@ -60,7 +61,7 @@ def factors(rng, n):
     return 1.0 + rng.choice([-1.0, 1.0], n) * rng.uniform(0.1, 0.3, n)
 
 
-def make_case(seed, p0, e_af, e_ae):
+def make_case(seed, p0, e_af, e_ae, variant=VARIANT):
     rng = np.random.default_rng(seed)
     fk, fb, fF, f1, f2, f3 = factors(rng, 6)
     p_true = p0.replace(k_p=p0.joint.k_p * fk, b_p=p0.joint.b_p * fb, F0=p0.muscles.F0 * fF)
@@ -68,7 +69,7 @@ def make_case(seed, p0, e_af, e_ae):
     prot = sinusoid_protocol(duration=DURATION, tremor_amplitude=0.0, steps=((0.0, 0.0, 0.0), (T_SWITCH, e_af, e_ae)),
                              sampling_rate=FS)
     rec = synthetic_recording(p_true, prot, jax.random.PRNGKey(seed), noise_std=NOISE, bias=BIAS, tremor_drive=drive,
-                              variant=VARIANT)
+                              variant=variant)
     truth = dict(k_p=float(p_true.joint.k_p), b_p=float(p_true.joint.b_p), F0=float(fF), drive_f0=float(drive.f0),
                  drive_half_width=float(drive.half_width), drive_rms=float(drive.rms), gyro_noise=NOISE)
     return rec, truth
@@ -115,7 +116,8 @@ def markdown(summary, sin_summary, meta):
              "| parameter | inside 2 s.e. | mean error [s.e.] | rms error [s.e.] | mean rel. error | rms rel. error |",
              "|---|---|---|---|---|---|"]
     for n, s in summary.items():
-        lines.append(f"| `{n}` | {100 * s['coverage_2se']:.0f} % | {s['mean_error_se']:+.2f} | {s['rms_error_se']:.2f} | "
+        lines.append(f"| `{n}` | {100 * s['coverage_2se']:.0f} % | {s['mean_error_se']:+.2f} | "
+                     f"{s['rms_error_se']:.2f} | "
                      f"{100 * s['mean_rel_error']:+.2f} % | {100 * s['rms_rel_error']:.2f} % |")
     if sin_summary:
         lines += ["", f"Today's sinusoid fit (`wristjax.fit`, LM) on the first {meta['n_sin']} of the same recordings:",
@@ -147,7 +149,8 @@ def main(n_seeds=20):
               flush=True)
     w = [r["wall_s"] for r in rows]
     meta = dict(n_seeds=n_seeds, C0_point=dict(u_c0=U_C0, e_af=e_af, e_ae=e_ae),
-                setup=(f"16 s at 100 Hz, {VARIANT} model (dt 0.2 ms; recordings and fits), FES off 0-8 s then on at u_c0 = {U_C0} of the default "
+                setup=(f"16 s at 100 Hz, {VARIANT} model (dt 0.2 ms; recordings and fits), FES off 0-8 s then "
+                       f"on at u_c0 = {U_C0} of the default "
                        f"C0 (e_af = {e_af:.4f}, e_ae = {e_ae:.4f}); gyro noise {NOISE} rad/s + bias {BIAS} rad/s "
                        f"(random-walk drift 0.002 rad/s/sqrt(s)); k_p, b_p, F0 scale and drive f0, half-width, rms "
                        f"(nominal 5 Hz, 0.3 Hz, 0.02 N m) each 10-30 % off; J held at its true value; Whittle "
@@ -155,8 +158,8 @@ def main(n_seeds=20):
                 timing=(f"Whittle fit wall time per seed median {np.median(w):.1f} s (first seed {w[0]:.1f} s incl. "
                         f"compile); total {time.time() - t_all:.0f} s"))
     OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "whittle_coverage.json").write_text(json.dumps(dict(meta=meta, summary=summarise(rows, REPORT + ["gyro_noise"]),
-                                                               rows=rows), indent=1))
+    summary = summarise(rows, REPORT + ["gyro_noise"])
+    (OUT / "whittle_coverage.json").write_text(json.dumps(dict(meta=meta, summary=summary, rows=rows), indent=1))
     report()
 
 

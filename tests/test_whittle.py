@@ -161,16 +161,23 @@ def test_periodogram_normalisation():
     assert abs(I[1:-1].mean() / (2 * 0.25 / 200.0) - 1) < 0.03
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not REAL.exists(), reason="the shared real trace is not beside this checkout")
 def test_real_trace_drive_fit_reproduces_the_measured_spectrum():
-    """load_imu -> detect_episodes -> drive fit (no FES: muscles from the defaults, J held; simplified
-    linearisation to keep the test short) -> the predicted spectrum against the episodes' Welch spectrum."""
+    """load_imu -> detect_episodes -> drive fit on the episodes of the dominant tremor state (peak within
+    0.75 Hz of the median frame peak; no FES: muscles from the defaults, J held; simplified linearisation,
+    3-12 Hz) -> the predicted spectrum against the episodes' Welch spectrum: peak within 0.25 Hz, 3-8 Hz
+    power within 20 % (the issue's criteria; benchmarks/whittle_real_trace.py does the same)."""
     imu = wj.load_imu(REAL)
     eps = wj.detect_episodes(imu.t, imu.rate)
-    segs = [s for s in wj.episode_segments(eps) if s.duration >= 20.0][:1]
+    imu = imu.with_axis("pca", spans=[(e.t_start_s, e.t_end_s) for e in eps.episodes])
+    eps = wj.detect_episodes(imu.t, imu.rate)
+    med = eps.distribution["median_hz"]
+    segs = wj.episode_segments([e for e in eps.episodes if abs(e.peak_frequency_hz - med) <= 0.75])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", IdentifiabilityWarning)
-        res = wj.fit_whittle(imu, segments=segs, variant="simplified", progress=False)
+        res = wj.fit_whittle(imu, segments=segs, variant="simplified", band=(3.0, 12.0), progress=False)
+    assert res.status in ("converged", "stalled"), res.message
     chk = wj.spectrum_check(res, imu.t, imu.rate)
-    assert abs(chk["peak_model_hz"] - chk["peak_measured_hz"]) <= 0.25, chk["peak_model_hz"]
+    assert abs(chk["peak_model_hz"] - chk["peak_measured_hz"]) <= 0.25, (chk["peak_model_hz"], chk["peak_measured_hz"])
     assert abs(chk["band_power_ratio"] - 1) <= 0.2, chk["band_power_ratio"]

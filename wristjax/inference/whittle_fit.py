@@ -420,7 +420,8 @@ def _start_rms(prob: WhittleProblem):
 # --------------------------------------------------------------------------------------
 def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None, start=None, bounds=None,
                 band=WHITTLE_BAND, skip: float = 1.0, variant: str = "full", u_h=None, n_grid: int = 4096,
-                peak_band=(3.0, 8.0), n_steps: int = 60, max_step: float = 0.5, se_tol: float = 0.01, ftol: float = 1e-10,
+                peak_band=(3.0, 8.0), n_steps: int = 60, max_step: float = 0.5, se_tol: float = 0.01,
+                ftol: float = 1e-10,
                 rcond: float = 1e-6, progress=None, problem: WhittleProblem | None = None):
     """Fit model parameters and an unknown stochastic tremor drive by the Whittle likelihood.
 

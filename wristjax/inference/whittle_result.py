@@ -40,6 +40,8 @@ class WhittleResult:
         status ("converged", "stalled", "max_steps", "diverged"), message, n_steps, loss_history
             (mean deviance per LM step), wall_time [s] (total), first_step_time [s] (compile + first
             step), variant, u_h.
+        extra: ``hessian_asymmetry`` max|H - Hᵀ| / max|H| (the Hessian is symmetrised; a large value means
+            the likelihood is not twice differentiable there, e.g. an equilibrium on a kink).
     """
 
     params: Params
@@ -182,7 +184,8 @@ def build_result(prob, z_best, *, status, message, history, t_start, t_first_ste
                          freq=prob.freq, periodogram=prob.I, expected=E, seg_index=prob.seg_index, status=status,
                          message=message, n_steps=int(len(history)), loss_history=history,
                          wall_time=time.time() - t_start, first_step_time=float(t_first_step or 0.0),
-                         variant=prob.variant, u_h=prob.u_h)
+                         variant=prob.variant, u_h=prob.u_h,
+                         extra=dict(hessian_asymmetry=float(np.max(np.abs(H - H.T)) / max(np.max(np.abs(H)), 1e-300))))
 
 
 def spectrum_check(result: WhittleResult, t, rate, *, segments=None, segment_s: float = 8.0,
