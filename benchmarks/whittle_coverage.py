@@ -13,7 +13,7 @@ and rms each 10-30 % off the nominal (5 Hz, 0.3 Hz, 0.02 N·m); a 16 s recording
 at the point u_c0 = 0.5 of the default parameters' zero-torque curve
 (:func:`wristjax.zero_torque_curve`, :func:`wristjax.f0`), gyroscope noise 0.02 rad/s, bias 0.01 rad/s with
 the default random-walk drift 0.002 rad/s/√s (:func:`wristjax.synthetic_recording`).  Whittle fit
-(:func:`wristjax.fit_whittle`, the same variant linearised, 1-15 Hz, first second after each switch dropped) from
+(:func:`wristjax.fit_whittle`, the same variant linearised, 1-15 Hz, first 2 s after each switch dropped) from
 the default parameters and the data-driven drive start, J held at its true (= default) value.  Per free
 parameter: the fraction of seeds whose truth lies inside estimate ± 2 s.e. and the mean and rms of the error
 in s.e.  The same recordings are also fitted (first ``n_sinusoid_seeds``) with today's sinusoid fit
@@ -61,23 +61,50 @@ def factors(rng, n):
     return 1.0 + rng.choice([-1.0, 1.0], n) * rng.uniform(0.1, 0.3, n)
 
 
-def make_case(seed, p0, e_af, e_ae, variant=VARIANT):
+def gaussian_rate(S_fn, n, fs, rng, factor=8):
+    """A stationary Gaussian series (n,) with one-sided PSD S_fn(f): circulant embedding of factor*n samples."""
+    m = factor * n
+    f = np.fft.rfftfreq(m, 1.0 / fs)
+    S = np.array(S_fn(f), float)
+    S[0] = 0.0
+    X = np.sqrt(S * fs * m / 4.0) * (rng.standard_normal(f.size) + 1j * rng.standard_normal(f.size))
+    X[-1] = X[-1].real * np.sqrt(2.0)
+    return np.fft.irfft(X, n=m)[:n]
+
+
+def make_case(seed, p0, e_af, e_ae, variant=VARIANT, kind="simulate", scale=1.0):
+    """The seed's recording: ``kind`` "simulate" (the nonlinear model, :func:`wristjax.synthetic_recording`)
+    or "gaussian" (diagnostic: a Gaussian series with the linearised model's own spectrum per condition,
+    plus the same white noise and constant bias); ``scale`` multiplies the drive rms and the gyro noise."""
     rng = np.random.default_rng(seed)
     fk, fb, fF, f1, f2, f3 = factors(rng, 6)
     p_true = p0.replace(k_p=p0.joint.k_p * fk, b_p=p0.joint.b_p * fb, F0=p0.muscles.F0 * fF)
-    drive = wj.TremorDrive(NOMINAL_DRIVE["f0"] * f1, NOMINAL_DRIVE["half_width"] * f2, NOMINAL_DRIVE["rms"] * f3)
+    drive = wj.TremorDrive(NOMINAL_DRIVE["f0"] * f1, NOMINAL_DRIVE["half_width"] * f2,
+                           NOMINAL_DRIVE["rms"] * f3 * scale)
     prot = sinusoid_protocol(duration=DURATION, tremor_amplitude=0.0, steps=((0.0, 0.0, 0.0), (T_SWITCH, e_af, e_ae)),
                              sampling_rate=FS)
-    rec = synthetic_recording(p_true, prot, jax.random.PRNGKey(seed), noise_std=NOISE, bias=BIAS, tremor_drive=drive,
-                              variant=variant)
+    if kind == "simulate":
+        rec = synthetic_recording(p_true, prot, jax.random.PRNGKey(seed), noise_std=NOISE * scale, bias=BIAS,
+                                  tremor_drive=drive, variant=variant)
+    else:
+        t = prot.t
+        on = t >= T_SWITCH - 1e-9
+        x = np.zeros_like(t)
+        for mask, (a, b) in ((~on, (0.0, 0.0)), (on, (e_af, e_ae))):
+            S_fn = lambda f, a=a, b=b: np.asarray(  # noqa: E731
+                wj.model_rate_psd(p_true, drive, a, b, np.asarray(f), variant=variant)["psd"])
+            x[mask] = gaussian_rate(S_fn, int(mask.sum()), FS, rng)
+        x = x + NOISE * scale * rng.standard_normal(t.size) + BIAS
+        rec = wj.Recording(t=t, angular_rate=x, stim={k: np.asarray(v, float) for k, v in prot.stim.items()},
+                           sampling_rate=FS)
     truth = dict(k_p=float(p_true.joint.k_p), b_p=float(p_true.joint.b_p), F0=float(fF), drive_f0=float(drive.f0),
-                 drive_half_width=float(drive.half_width), drive_rms=float(drive.rms), gyro_noise=NOISE)
+                 drive_half_width=float(drive.half_width), drive_rms=float(drive.rms), gyro_noise=NOISE * scale)
     return rec, truth
 
 
-def whittle_case(rec, truth, p0, problem_cache):
+def whittle_case(rec, truth, p0, skip=2.0):
     t0 = time.time()
-    prob = make_whittle_problem(rec, p0, free=FREE, variant=VARIANT)  # compiled once per structure (cached)
+    prob = make_whittle_problem(rec, p0, free=FREE, variant=VARIANT, skip=skip)  # compiled once per structure
     res = wj.fit_whittle(rec, p0, problem=prob, progress=False)
     row = dict(status=res.status, n_steps=res.n_steps, wall_s=time.time() - t0, first_step_s=res.first_step_time,
                nll=res.nll)
@@ -141,7 +168,7 @@ def main(n_seeds=20):
         t0 = time.time()
         rec, truth = make_case(seed, p0, e_af, e_ae)
         t_sim = time.time() - t0
-        row = whittle_case(rec, truth, p0, None)
+        row = whittle_case(rec, truth, p0)
         row["seed"], row["simulate_s"] = seed, t_sim
         rows.append(row)
         print(json.dumps({"seed": seed, **{n: round(row[n]["z"], 3) for n in REPORT}, "status": row["status"],
@@ -154,13 +181,33 @@ def main(n_seeds=20):
                        f"C0 (e_af = {e_af:.4f}, e_ae = {e_ae:.4f}); gyro noise {NOISE} rad/s + bias {BIAS} rad/s "
                        f"(random-walk drift 0.002 rad/s/sqrt(s)); k_p, b_p, F0 scale and drive f0, half-width, rms "
                        f"(nominal 5 Hz, 0.3 Hz, 0.02 N m) each 10-30 % off; J held at its true value; Whittle "
-                       f"1-15 Hz, first 1 s after t = 0 and after the switch dropped; LM from the defaults."),
+                       f"1-15 Hz, first 2 s after t = 0 and after the switch dropped; LM from the defaults."),
                 timing=(f"Whittle fit wall time per seed median {np.median(w):.1f} s (first seed {w[0]:.1f} s incl. "
                         f"compile); total {time.time() - t_all:.0f} s"))
     OUT.mkdir(parents=True, exist_ok=True)
     summary = summarise(rows, REPORT + ["gyro_noise"])
     (OUT / "whittle_coverage.json").write_text(json.dumps(dict(meta=meta, summary=summary, rows=rows), indent=1))
     report()
+
+
+def diagnose(kind, n_seeds=20, scale=1.0, skip=2.0):
+    """Diagnostic variants (module docstring of :func:`make_case`): prints the coverage table, writes
+    ``whittle_coverage_diag_<kind>_x<scale>_skip<skip>.json``."""
+    p0 = wj.default_params()
+    e_af, e_ae = (float(v) for v in wj.f0(wj.zero_torque_curve(p0), U_C0))
+    rows = []
+    for seed in range(n_seeds):
+        rec, truth = make_case(seed, p0, e_af, e_ae, kind=kind, scale=scale)
+        row = whittle_case(rec, truth, p0, skip=skip)
+        row["seed"] = seed
+        rows.append(row)
+    summ = summarise(rows, REPORT + ["gyro_noise"])
+    name = f"whittle_coverage_diag_{kind}_x{scale:g}_skip{skip:g}"
+    (OUT / f"{name}.json").write_text(json.dumps(dict(summary=summ, rows=rows), indent=1))
+    print(name)
+    for n, v in summ.items():
+        print(f"  {n:18s} inside 2 s.e. {100 * v['coverage_2se']:5.1f} %  mean {v['mean_error_se']:+.2f} s.e.  "
+              f"rms {v['rms_error_se']:.2f} s.e.  mean rel {100 * v['mean_rel_error']:+.2f} %")
 
 
 def sinusoid(n_seeds=2):
@@ -196,6 +243,10 @@ def report():
 if __name__ == "__main__":
     if sys.argv[1:2] == ["sinusoid"]:
         sinusoid(*(int(a) for a in sys.argv[2:3]))
+    elif sys.argv[1:2] == ["diagnose"]:
+        a = sys.argv[2:]
+        diagnose(a[0], int(a[1]) if len(a) > 1 else 20, float(a[2]) if len(a) > 2 else 1.0,
+                 float(a[3]) if len(a) > 3 else 2.0)
     elif sys.argv[1:2] == ["report"]:
         report()
     else:

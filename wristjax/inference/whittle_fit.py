@@ -60,13 +60,21 @@ DEFAULT_FREE_NO_FES = ("drive_f0", "drive_half_width", "drive_rms", "gyro_noise"
 # --------------------------------------------------------------------------------------
 # segments
 # --------------------------------------------------------------------------------------
-def recording_segments(recording: Recording, *, skip: float = 1.0, min_duration: float = 2.0) -> list:
+#: seconds dropped after each condition change (and at t[0]).  Measured (benchmarks/whittle_coverage.py,
+#: simplified model, no drive, no noise): after an FES switch to the C0 point u_c0 = 0.5 the settling
+#: transient still puts 6.8e-6 (rad/s)²/Hz into 1-3 Hz of a segment starting 1 s after the switch (the
+#: gyroscope floor at 0.02 rad/s, 100 Hz is 8e-6) and 2.2e-7 when it starts 2 s after; with 1 s the
+#: coverage study overestimated the gyroscope noise by 7 % (+0.85 s.e.), with 2 s by -2.5 % (-0.19 s.e.).
+SKIP_S = 2.0
+
+
+def recording_segments(recording: Recording, *, skip: float = SKIP_S, min_duration: float = 2.0) -> list:
     """Constant-condition segments of a recording from its excitation columns.
 
     A new segment starts at t[0] and wherever ``excitation_flexor`` / ``excitation_extensor``
     change; its first ``skip`` seconds are dropped (the transient of the switch, and at t[0] the
     wrist starting at rest while the drive is already stationary).  Segments shorter than
-    ``min_duration`` [s] after that are dropped.
+    ``min_duration`` [s] after that are dropped.  Default ``skip`` :data:`SKIP_S` (2 s: why, there).
 
     Raises:
         ValueError: pulse-train columns (the Whittle fit needs the excitation at each condition:
@@ -356,7 +364,7 @@ def _drive_start(t, x, fs, segdata, band, peak_band):
 
 
 def make_whittle_problem(data, params0: Params | None = None, *, segments=None, free=None, start=None, bounds=None,
-                         band=WHITTLE_BAND, skip: float = 1.0, variant: str = "full", u_h=None,
+                         band=WHITTLE_BAND, skip: float = SKIP_S, variant: str = "full", u_h=None,
                          n_grid: int = 4096, peak_band=(3.0, 8.0)) -> WhittleProblem:
     """Build the Whittle fit problem (arguments as for :func:`fit_whittle`)."""
     t, x, fs, src = _trace(data)
@@ -419,7 +427,7 @@ def _start_rms(prob: WhittleProblem):
 # the fit
 # --------------------------------------------------------------------------------------
 def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None, start=None, bounds=None,
-                band=WHITTLE_BAND, skip: float = 1.0, variant: str = "full", u_h=None, n_grid: int = 4096,
+                band=WHITTLE_BAND, skip: float = SKIP_S, variant: str = "full", u_h=None, n_grid: int = 4096,
                 peak_band=(3.0, 8.0), n_steps: int = 60, max_step: float = 0.5, se_tol: float = 0.01,
                 ftol: float = 1e-10,
                 rcond: float = 1e-6, progress=None, problem: WhittleProblem | None = None):
@@ -441,7 +449,7 @@ def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None
             data-driven (resonator-shape fit of the pooled periodogram; rms by matching the band power;
             noise from the bins above the band); model parameters start at ``params0``.
         band: (low, high) [Hz] of the likelihood; skip: seconds dropped after each condition change
-            (only when the segments are derived from a Recording).
+            (only when the segments are derived from a Recording; default :data:`SKIP_S` = 2 s, measured).
         variant: linearisation variant ("full", "simplified", "no_muscle"); u_h: descending drive.
         n_grid: frequency grid of the autocovariance (points on [0, fs/2]).
         peak_band: (low, high) [Hz] searched for the spectral peak that starts ``drive_f0`` (the tremor
