@@ -102,9 +102,9 @@ def make_case(seed, p0, e_af, e_ae, variant=VARIANT, kind="simulate", scale=1.0)
     return rec, truth
 
 
-def whittle_case(rec, truth, p0, skip=2.0):
+def whittle_case(rec, truth, p0, skip=2.0, variant=VARIANT):
     t0 = time.time()
-    prob = make_whittle_problem(rec, p0, free=FREE, variant=VARIANT, skip=skip)  # compiled once per structure
+    prob = make_whittle_problem(rec, p0, free=FREE, variant=variant, skip=skip)  # compiled once per structure
     res = wj.fit_whittle(rec, p0, problem=prob, progress=False)
     row = dict(status=res.status, n_steps=res.n_steps, wall_s=time.time() - t0, first_step_s=res.first_step_time,
                nll=res.nll)
@@ -158,7 +158,7 @@ def markdown(summary, sin_summary, meta):
     return "\n".join(lines)
 
 
-def main(n_seeds=20):
+def main(n_seeds=20, variant=VARIANT):
     p0 = wj.default_params()
     cv = wj.zero_torque_curve(p0)
     e_af, e_ae = (float(v) for v in wj.f0(cv, U_C0))
@@ -166,9 +166,9 @@ def main(n_seeds=20):
     t_all = time.time()
     for seed in range(n_seeds):
         t0 = time.time()
-        rec, truth = make_case(seed, p0, e_af, e_ae)
+        rec, truth = make_case(seed, p0, e_af, e_ae, variant)
         t_sim = time.time() - t0
-        row = whittle_case(rec, truth, p0)
+        row = whittle_case(rec, truth, p0, variant=variant)
         row["seed"], row["simulate_s"] = seed, t_sim
         rows.append(row)
         print(json.dumps({"seed": seed, **{n: round(row[n]["z"], 3) for n in REPORT}, "status": row["status"],
@@ -176,7 +176,7 @@ def main(n_seeds=20):
               flush=True)
     w = [r["wall_s"] for r in rows]
     meta = dict(n_seeds=n_seeds, C0_point=dict(u_c0=U_C0, e_af=e_af, e_ae=e_ae),
-                setup=(f"16 s at 100 Hz, {VARIANT} model (dt 0.2 ms; recordings and fits), FES off 0-8 s then "
+                setup=(f"16 s at 100 Hz, {variant} model (dt 0.2 ms; recordings and fits), FES off 0-8 s then "
                        f"on at u_c0 = {U_C0} of the default "
                        f"C0 (e_af = {e_af:.4f}, e_ae = {e_ae:.4f}); gyro noise {NOISE} rad/s + bias {BIAS} rad/s "
                        f"(random-walk drift 0.002 rad/s/sqrt(s)); k_p, b_p, F0 scale and drive f0, half-width, rms "
@@ -186,8 +186,9 @@ def main(n_seeds=20):
                         f"compile); total {time.time() - t_all:.0f} s"))
     OUT.mkdir(parents=True, exist_ok=True)
     summary = summarise(rows, REPORT + ["gyro_noise"])
-    (OUT / "whittle_coverage.json").write_text(json.dumps(dict(meta=meta, summary=summary, rows=rows), indent=1))
-    report()
+    sfx = "" if variant == VARIANT else f"_{variant}"
+    (OUT / f"whittle_coverage{sfx}.json").write_text(json.dumps(dict(meta=meta, summary=summary, rows=rows), indent=1))
+    report(sfx)
 
 
 def diagnose(kind, n_seeds=20, scale=1.0, skip=2.0):
@@ -228,15 +229,15 @@ def sinusoid(n_seeds=2):
     report()
 
 
-def report():
-    d = json.loads((OUT / "whittle_coverage.json").read_text())
+def report(sfx=""):
+    d = json.loads((OUT / f"whittle_coverage{sfx}.json").read_text())
     sp = OUT / "whittle_coverage_sinusoid.json"
-    sin = json.loads(sp.read_text()) if sp.exists() else dict(summary={}, rows=[])
+    sin = json.loads(sp.read_text()) if sp.exists() and not sfx else dict(summary={}, rows=[])
     d["meta"]["n_sin"] = len(sin["rows"])
     if sin["rows"]:
         d["meta"]["timing"] += f"; sinusoid fit per seed median {np.median([r['wall_s'] for r in sin['rows']]):.0f} s"
     md = markdown(d["summary"], sin["summary"], d["meta"])
-    (OUT / "whittle_coverage.md").write_text(md)
+    (OUT / f"whittle_coverage{sfx}.md").write_text(md)
     print(md)
 
 
@@ -249,5 +250,7 @@ if __name__ == "__main__":
                  float(a[3]) if len(a) > 3 else 2.0)
     elif sys.argv[1:2] == ["report"]:
         report()
+    elif sys.argv[1:2] == ["full"]:
+        main(int(sys.argv[2]) if len(sys.argv) > 2 else 10, "full")
     else:
         main(*(int(a) for a in sys.argv[1:2]))

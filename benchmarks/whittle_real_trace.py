@@ -31,7 +31,6 @@ from wristjax.backend import use_exact_cpu_fusions  # noqa: E402
 
 use_exact_cpu_fusions()  # before JAX starts its backend (wristjax.backend)
 
-import numpy as np  # noqa: E402
 
 import wristjax as wj  # noqa: E402
 from wristjax.plotting import plot_whittle_spectrum  # noqa: E402

@@ -123,6 +123,9 @@ def test_single_seed_recovery_on_the_passive_joint(passive_case):
     np.testing.assert_allclose(res.stderr, res.stderr_fisher, rtol=0.3)
     assert any("J held" in a for a in res.assumptions)
     assert any("no FES condition" in a for a in res.assumptions)
+    p_at, drv_at, sg_at = res.params_at(res.estimates)
+    assert float(p_at.joint.k_p) == pytest.approx(res.estimate("k_p")[0]) and drv_at.f0 == pytest.approx(res.drive.f0)
+    assert res.extra["hessian_asymmetry"] < 1e-6
     d = res.to_dict()
     assert set(d["fit"]) == set(truth) and d["drive"]["f0_hz"] == pytest.approx(res.drive.f0)
 

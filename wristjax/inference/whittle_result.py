@@ -41,7 +41,8 @@ class WhittleResult:
             (mean deviance per LM step), wall_time [s] (total), first_step_time [s] (compile + first
             step), variant, u_h.
         extra: ``hessian_asymmetry`` max|H - Hᵀ| / max|H| (the Hessian is symmetrised; a large value means
-            the likelihood is not twice differentiable there, e.g. an equilibrium on a kink).
+            the likelihood is not twice differentiable there, e.g. an equilibrium on a kink); ``unpack``
+            (used by :meth:`params_at`).
     """
 
     params: Params
@@ -84,6 +85,15 @@ class WhittleResult:
             raise ValueError(f"name {name!r} is not a free parameter of this fit ({self.names})")
         i = self.names.index(name)
         return float(self.estimates[i]), float(self.stderr[i])
+
+    def params_at(self, x):
+        """(Params, TremorDrive, gyro_noise [rad/s]) at other natural values x (P,) of the free parameters,
+        e.g. draws from ``numpy.random.multivariate_normal(estimates, cov)`` for an uncertainty band."""
+        x = np.asarray(x, float)
+        if x.shape != (len(self.names),):
+            raise ValueError(f"x: expected shape ({len(self.names)},) (the free parameters {self.names}), "
+                             f"got {x.shape}")
+        return self.extra["unpack"](x)
 
     def to_dict(self) -> dict:
         """JSON-ready: ``fit`` ``{name: {estimate, stderr, unit}}``, drive, noise, status, assumptions."""
@@ -185,7 +195,8 @@ def build_result(prob, z_best, *, status, message, history, t_start, t_first_ste
                          message=message, n_steps=int(len(history)), loss_history=history,
                          wall_time=time.time() - t_start, first_step_time=float(t_first_step or 0.0),
                          variant=prob.variant, u_h=prob.u_h,
-                         extra=dict(hessian_asymmetry=float(np.max(np.abs(H - H.T)) / max(np.max(np.abs(H)), 1e-300))))
+                         extra=dict(unpack=prob.unpack,
+                                    hessian_asymmetry=float(np.max(np.abs(H - H.T)) / max(np.max(np.abs(H)), 1e-300))))
 
 
 def spectrum_check(result: WhittleResult, t, rate, *, segments=None, segment_s: float = 8.0,
