@@ -409,6 +409,77 @@ fig = ws.plot_fisher(fim)'''),
   J and the tendon slack length."""),
 ]
 
+# -----------------------------------------------------------------------------------------
+NOTEBOOKS["06_real_recording"] = [
+    md("""# 06 · A real tremor trace: from a watch gyroscope to an FES prescription
+
+**Question.** A researcher brings a raw wrist-watch gyroscope trace of a Parkinson's patient (the
+shipped `data/paradigma_ppp_watch/gyroscope_0_365s.csv`, 365 s at 100 Hz, deg/s, no FES, no wrist
+angle; Apache-2.0).  Where is the tremor, at what frequency, and what flexor–extensor co-contraction
+on the zero-torque curve does the model predict would halve its tremor-band angular-rate rms?
+
+The steps are those of `wristjax prescribe TRACE --out DIR` (the main job's `real_trace` stage), done
+here with the library's functions."""),
+    code(SETUP),
+    code('''\
+ROOT = Path.cwd().parent if (Path.cwd().parent / "data").exists() else Path.cwd()
+TRACE = ROOT / "data" / "paradigma_ppp_watch" / "gyroscope_0_365s.csv"
+imu = wj.load_imu(TRACE)   # columns and units read from the header; no options needed
+print(f"{imu.n} samples at {imu.fs:g} Hz; flexion rate from {imu.axis.method} ({imu.axis.label}), "
+      f"keeping {imu.axis.tremor_power_fraction:.1%} of the 3-8 Hz power")'''),
+    md("## 1. Tremor episodes (band-power ratio detector, `wristjax.detect_episodes`)"),
+    code('''\
+episodes = wj.detect_episodes(imu.t, imu.rate)
+for e in episodes.episodes:
+    print(f"{e.t_start_s:6.1f}-{e.t_end_s:6.1f} s  peak {e.peak_frequency_hz:.2f} Hz  rms {e.rms_rad_s:.4f} rad/s")
+fig = wj.plotting.plot_episodes(episodes, imu.t, imu.rate, title=TRACE.name)'''),
+    md("""## 2. The tremor drive
+
+With no FES condition the recording cannot identify the muscles (J, the F0 scales, k_p, b_p and the
+drive's rms scale together), so the muscle and joint parameters stay the defaults.  The drive here is
+the spectral-moment estimate of `wristjax.prescription.drive_from_episodes` (peak, half-power band,
+and the rms that reproduces the measured band rms through the model's linear response);
+`wristjax.fit_whittle` is the likelihood fit (README, issue 14)."""),
+    code('''\
+from wristjax.prescription import drive_from_episodes
+drive, info = drive_from_episodes(params, episodes)
+print(f"drive: f0 {float(drive.f0):.3f} Hz, half-width {float(drive.half_width):.3f} Hz, "
+      f"rms {1e3 * float(drive.rms):.3f} mN·m (measured band rate rms {info['rate_rms_rad_s']:.4f} rad/s)")'''),
+    md("""## 3. The prescription
+
+`wristjax.prescribe` finds the smallest co-contraction u_c0 on the zero-torque curve whose linearised
+response reduces the tremor-band rate rms by the target (50 %), inverts the recruitment model for the
+pulse amplitudes, and spreads an *assumed* 20 % uncertainty on the F0 scale, k_p and b_p (population
+spread, not measured) into an interval."""),
+    code('''\
+est = np.array([1.0, float(params.joint.k_p), float(params.joint.b_p)])
+prior = dict(names=["F0", "k_p", "b_p"], estimates=est, cov=np.diag((0.2 * est) ** 2))
+pres = wj.prescribe(params, drive, covariance=prior, n_u=21 if QUICK else 41, n_samples=8 if QUICK else 64)
+lo, hi = pres.predicted_reduction_interval
+print(f"u_c0 = {pres.u_c0:.3f} (e_af {pres.e_af:.3f}, e_ae {pres.e_ae:.3f}); pulse amplitudes "
+      f"{1e3 * pres.pulse_amplitude[0]:.1f} / {1e3 * pres.pulse_amplitude[1]:.1f} mA at "
+      f"{1e6 * pres.pulse_width:.0f} µs, {pres.pulse_frequency:g} Hz")
+print(f"predicted reduction {pres.predicted_reduction:.1%} (interval {lo:.1%}-{hi:.1%})")
+for w in pres.warnings:
+    print("warning:", w)
+c = pres.curve
+plt.figure(figsize=(6, 3.5))
+plt.plot(c["u_c0"], c["reduction"], label="predicted reduction")
+plt.axhline(pres.target_reduction, ls="--", color="k", lw=0.8, label="target")
+plt.plot([pres.u_c0], [pres.predicted_reduction], "ro", label="prescribed")
+plt.xlabel("u_c0 on C0"); plt.ylabel("reduction of tremor-band rate rms"); plt.legend(fontsize=8);'''),
+    md("""## The answer in words
+
+On the shipped trace the detector finds ten tremor episodes (peaks 3–6.5 Hz, most near 5 Hz).  With
+the default muscles the model predicts that a light co-contraction on the zero-torque curve, u_c0 ≈
+0.07 (flexor and extensor excitations ≈ 0.08 and 0.05, about 15–16 mA at 250 µs and 40 Hz), halves the
+tremor-band angular-rate rms, with a wide interval (roughly 15–75 %) because a trace without any FES
+condition says nothing about this patient's muscles: the prior on F0, k_p and b_p is assumed.  Two
+further assumptions carry the number: the drive's shape is a single resonance (the measured spectrum
+is broader and shifts between episodes), and the response is the small-signal one.  A recording with
+at least one FES condition, fitted with `wristjax.fit_whittle`, is what would narrow it."""),
+]
+
 
 def build(name, cells) -> nbformat.NotebookNode:
     nb = nbformat.v4.new_notebook()

@@ -19,7 +19,7 @@ from nbclient import NotebookClient
 ROOT = Path(__file__).resolve().parents[1]
 NB_DIR = ROOT / "notebooks"
 NAMES = ["01_model_tour", "02_equilibrium_and_stiffness_maps", "03_tremor_suppression", "04_fit_tremor_recording",
-         "05_sensitivity"]
+         "05_sensitivity", "06_real_recording"]
 
 
 def _generator():

@@ -13,7 +13,9 @@ from pathlib import Path
 from ..sensitivity import run_study as run_sensitivity_study
 from ..sweeps import load_sweep, run_sweep
 from ..trajectory import DEFAULT_DT
-from ._common import add_shared_options, load_params_from_args, progress, start_output
+from .. import cli
+from ._common import add_shared_options, load_params_from_args, merge_shared, progress, start_output
+from .prescribe import run as run_prescribe
 from .simulate import run as run_sim
 from .sweep import summary_lines
 from .tremor import load_config
@@ -48,6 +50,27 @@ def _stage_tremor(params, out: Path, args) -> list[str]:
     return ["tremor: " + line for line in run_tremor_study(params, out, cfg)]
 
 
+#: the real watch-gyroscope tremor trace shipped with the repository (Apache-2.0; its README says what it is)
+REAL_TRACE = Path(__file__).resolve().parents[2] / "data" / "paradigma_ppp_watch" / "gyroscope_0_365s.csv"
+
+
+def _stage_real_trace(params, out: Path, args) -> list[str]:
+    """The shipped real trace from import to prescription (issue 14): ``wristjax prescribe`` on it."""
+    if not REAL_TRACE.exists():
+        return [f"real_trace: skipped, {REAL_TRACE} is not there (a source checkout ships it)"]
+    argv = ["prescribe", str(REAL_TRACE), "--out", str(out)]
+    for flag in ("params", "muscles"):
+        if getattr(args, flag, None):
+            argv += [f"--{flag}", str(getattr(args, flag))]
+    for s in getattr(args, "set", None) or []:
+        argv += ["--set", s]
+    pargs = cli.build_parser().parse_args(argv)
+    merge_shared(pargs)
+    pargs.command_line = getattr(args, "command_line", None)
+    run_prescribe(pargs)
+    return [f"real_trace: episodes, drive, prescription (summary.json) and figures of {REAL_TRACE.name} in {out}/"]
+
+
 def _stage_sensitivity(params, out: Path, args) -> list[str]:
     """Sensitivity studies (issue 6): local/global k_c along C0, attenuation, Fisher-information protocols."""
 
@@ -61,6 +84,7 @@ STAGES = [
     ("maps", _stage_maps, True),
     ("simulation", _stage_simulation, True),
     ("tremor", _stage_tremor, True),
+    ("real_trace", _stage_real_trace, True),
     ("sensitivity", _stage_sensitivity, False),
 ]
 
