@@ -373,7 +373,7 @@ def _broadcasts(got: tuple, want: tuple) -> bool:
     return all(g in (1, w) for g, w in zip(reversed(got), reversed(want), strict=False))
 
 
-def _float_dtype():
+def float_dtype():
     return jnp.float64 if jax.config.read("jax_enable_x64") else jnp.float32
 
 
@@ -400,7 +400,7 @@ def default_params(muscles: Sequence[str] = ("FCR", "ECRL", "ECRB"), dtype=None)
             raise ValueError(f"unknown muscle name {m!r} in muscles; available: {tuple(MUSCLES)}")
     if len(set(muscles)) != len(muscles):
         raise ValueError(f"muscles contains repeated names: {muscles}")
-    dtype = dtype or _float_dtype()
+    dtype = dtype or float_dtype()
     mvals = {}
     for row in PARAMETER_TABLE:
         if row["group"] != "muscle":

@@ -51,7 +51,7 @@ from .params import (
     JointParams,
     MuscleParams,
     Params,
-    _float_dtype,
+    float_dtype,
     validate_params,
 )
 
@@ -302,7 +302,7 @@ def load_params(path, dtype=None, *, muscles: Sequence[str] | None = None) -> Pa
     res = _resolve(p, (p.resolve(),), None if muscles is None else tuple(muscles))
     if muscles is not None and tuple(res["names"]) != tuple(muscles):
         raise ValueError(f"{p}: the file's muscles {res['names']} differ from the requested {list(muscles)}")
-    dtype = dtype or _float_dtype()
+    dtype = dtype or float_dtype()
     names = res["names"]
     m = res["muscles"]
     mp = MuscleParams(**{k: jnp.asarray(np.array([m[n][k] for n in names], dtype=np.float64), dtype=dtype)

@@ -48,6 +48,7 @@ from .linear import frequency_response, linearise
 from .params import JOINT_FIELDS, MUSCLE_FIELDS, Params
 from .physics.fes import spatial_recruitment, temporal_mean_steady
 from .statics import f0 as c0_point
+from .signal import check_band
 from .statics import zero_torque_curve
 from .tremor.stochastic import TremorDrive, drive_psd
 
@@ -121,16 +122,6 @@ class Prescription:
 # --------------------------------------------------------------------------------------
 # the reduction along C0
 # --------------------------------------------------------------------------------------
-def _check_band(band):
-    try:
-        lo, hi = (float(v) for v in band)
-    except (TypeError, ValueError):
-        raise ValueError(f"band must be (low, high) in Hz, got {band!r}") from None
-    if not (0 < lo < hi and math.isfinite(hi)):
-        raise ValueError(f"band must satisfy 0 < low < high (Hz), got {band!r}")
-    return lo, hi
-
-
 def _band_grid(band, n_freq):
     """Frequencies (F,) [Hz] across the band and their trapezoid weights (F,) [Hz]."""
     f = np.linspace(band[0], band[1], int(n_freq))
@@ -167,7 +158,7 @@ def reduction_curve(params: Params, drive: TremorDrive, u_c0, *, band=BAND, n_fr
     u = np.asarray(u_c0, float).ravel()
     if u.size < 1 or not np.all(np.isfinite(u)) or np.any(u < 0) or np.any(u > 1):
         raise ValueError("u_c0 must be a non-empty array of levels in [0, 1]")
-    f, w = _band_grid(_check_band(band), n_freq)
+    f, w = _band_grid(check_band(band), n_freq)
     curve = zero_torque_curve(params) if curve is None else curve
     ef, ee = (np.asarray(v) for v in c0_point(curve, jnp.asarray(u)))
     d = impedance_at(params, np.concatenate([[0.0], ef]), np.concatenate([[0.0], ee]), f, variant=variant)
@@ -499,7 +490,7 @@ def prescribe(params: Params, drive: TremorDrive, *, covariance=None, target_red
     """
     _check_prescribe(params, drive, target_reduction, n_u, n_freq, n_samples, interval, pulse_width, pulse_frequency,
                      max_amplitude, covariance)
-    band = _check_band(band)
+    band = check_band(band)
     curve = zero_torque_curve(params) if curve is None else curve
     if not bool(np.asarray(curve.exists)):
         raise ValueError("params: the zero-torque curve C0 does not cross the unit square; nothing to prescribe")
@@ -581,7 +572,7 @@ def drive_from_episodes(params: Params, episodes, *, band=BAND, n_freq: int = 12
     hw = float(np.average(hw_vals[fin], weights=wts[fin])) if fin.any() else 0.5 * res
     hw = max(hw, 0.5 * res)
     rms_w = float(np.sqrt(np.average([e.rms_rad_s ** 2 for e in rows], weights=wts)))
-    f, w = _band_grid(_check_band(band), n_freq)
+    f, w = _band_grid(check_band(band), n_freq)
     H = 2j * np.pi * f * np.asarray(impedance_at(params, 0.0, 0.0, f, variant=variant)["H_theta"])
     gain = float(np.sqrt(np.asarray(_band_power(H, drive_psd(TremorDrive(f_pk, hw, 1.0), f), w))))
     drive = TremorDrive(f0=f_pk, half_width=hw, rms=rms_w / gain)

@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["harmonic_fit", "rms", "wrap_phase", "dominant_frequency", "detrend", "bandpass", "frame_spectra",
+__all__ = ["check_band", "harmonic_fit", "rms", "wrap_phase", "dominant_frequency", "detrend", "bandpass", "frame_spectra",
            "welch_psd", "half_power_band", "spectral_peak"]
 
 
@@ -317,6 +317,23 @@ def welch_psd(x, fs: float, segment: float, overlap: float = 0.5):
     hop = max(seg * (1.0 - overlap), 1.0 / fs)
     _, f, P = frame_spectra(x, fs, seg, hop)
     return f, P.reshape((-1, P.shape[-1])).mean(axis=0)
+
+
+def check_band(band, fs: float | None = None, name: str = "band") -> tuple:
+    """A frequency band (low, high) [Hz] as two floats, checked: 0 < low < high (<= fs/2 when fs is given).
+
+    Raises:
+        ValueError: naming ``name``, for anything else.
+    """
+    try:
+        lo, hi = (float(v) for v in band)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be (low, high) in Hz, got {band!r}") from None
+    top = math.inf if fs is None else float(fs) / 2
+    if not (0 < lo < hi <= top and math.isfinite(hi)):
+        lim = "" if fs is None else f" <= fs/2 = {top:g}"
+        raise ValueError(f"{name} must satisfy 0 < low < high{lim} [Hz], got {band!r}")
+    return lo, hi
 
 
 def half_power_band(f, psd, f_min: float, f_max: float):

@@ -39,7 +39,6 @@ Hessian of ℓ (``jax.hessian``) at the optimum, in natural (SI) units (Laplace)
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import jax
@@ -198,9 +197,3 @@ def whittle_nll(I, E):
     """Σ [log E + I / E] (the Whittle negative log-likelihood up to a constant)."""
     return jnp.sum(jnp.log(E) + I / E)
 
-
-def _check_band(band, fs):
-    lo, hi = (float(b) for b in band)
-    if not (0 < lo < hi <= fs / 2) or not (math.isfinite(lo) and math.isfinite(hi)):
-        raise ValueError(f"band must satisfy 0 < low < high <= fs/2 = {fs / 2:g} Hz, got {band}")
-    return lo, hi

@@ -32,12 +32,13 @@ import numpy as np
 from ..data.recordings import Recording
 from ..params import Params, default_params
 from ..progress import reporter
+from ..signal import check_band
 from ..linear import frequency_response, linearise
 from ..tremor.stochastic import TremorDrive, drive_psd, fit_resonator_psd
 from . import lm
 from .problem import FreeParam, apply_free, natural, parse_free
 from .whittle_result import WhittleResult, build_result
-from .whittle import (WHITTLE_BAND, WhittleSegment, _check_band, autocovariance_from_psd, deviance_residuals,
+from .whittle import (WHITTLE_BAND, WhittleSegment, autocovariance_from_psd, deviance_residuals,
                       expected_periodogram, periodogram, whittle_nll)
 
 __all__ = ["WHITTLE_FIELDS", "SCALE_SYMMETRY", "WhittleProblem", "WhittleResult", "make_whittle_problem",
@@ -316,7 +317,7 @@ def _compiled(spec, C, seg_cond, seg_shapes, fs, n_grid, n_max, variant, u_h):
 
 def _segment_data(t, x, fs, segments, band):
     """Per segment: N, in-band bin indices, periodogram ordinates (numpy)."""
-    lo, hi = _check_band(band, fs)
+    lo, hi = check_band(band, fs)
     out = []
     for s in segments:
         if not isinstance(s, WhittleSegment):
