@@ -208,8 +208,22 @@ def apply_free(x, spec, params0: Params, drive0: dict):
 # --------------------------------------------------------------------------------------
 # The problem: data stacked over recordings, residual function, jitted steps
 # --------------------------------------------------------------------------------------
+class FreeSpace:
+    """The unconstrained coordinates z of a problem's free parameters (``self.spec``: FreeParams)."""
+
+    @property
+    def z0(self) -> np.ndarray:
+        """The start in unconstrained coordinates (P,)."""
+        return np.array([fp.to_z(fp.start) for fp in self.spec])
+
+    def natural(self, z):
+        """Natural-unit values x and dx/dz for unconstrained z."""
+        x, d = natural(jnp.asarray(z), self.spec)
+        return np.asarray(x), np.asarray(d)
+
+
 @dataclass
-class FitProblem:
+class FitProblem(FreeSpace):
     """Everything :func:`fit` needs, stacked over recordings (see :func:`make_problem`).
 
     ``residuals(z)`` -> (K,) weighted residuals (K = R·2·N_max; masked entries 0);
@@ -235,15 +249,6 @@ class FitProblem:
         if key not in self._steps:
             self._steps[key] = build()
         return self._steps[key]
-
-    @property
-    def z0(self) -> np.ndarray:
-        return np.array([fp.to_z(fp.start) for fp in self.spec])
-
-    def natural(self, z):
-        """Natural-unit values x and dx/dz for unconstrained z."""
-        x, d = natural(jnp.asarray(z), self.spec)
-        return np.asarray(x), np.asarray(d)
 
     def unpack(self, z):
         """Unconstrained z -> (Params, drive dict of (R,) numpy arrays)."""

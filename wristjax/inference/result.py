@@ -13,6 +13,25 @@ from ..params import Params, save_params
 __all__ = ["FitResult", "save_fit"]
 
 
+def parameter_table(names, units, start, estimates, stderr, extra, truth=None) -> str:
+    """The markdown table of a fit's parameters (both fits' ``table``).
+
+    Args:
+        names, units, start, estimates, stderr: per parameter; extra: (column title, per-parameter
+        strings); truth: optional {name: true value} (a "true" column, "-" where missing).
+    """
+    title, cells = extra
+    out = [f"| parameter | unit | start | estimate ± s.e. | {title} |" + (" true |" if truth else ""),
+           "|---|---|---|---|---|" + ("---|" if truth else "")]
+    for i, n in enumerate(names):
+        row = f"| `{n}` | {units[i]} | {start[i]:.5g} | {estimates[i]:.5g} ± {stderr[i]:.2g} | {cells[i]} |"
+        if truth:
+            tv = truth.get(n)
+            row += f" {tv:.5g} |" if tv is not None else " - |"
+        out.append(row)
+    return "\n".join(out)
+
+
 @dataclass
 class FitResult:
     """Outcome of :func:`fit`.
@@ -76,18 +95,9 @@ class FitResult:
 
     def table(self, truth: dict | None = None) -> str:
         """Markdown table: parameter, unit, start, estimate ± s.e., relative s.e. (and truth)."""
-        head = "| parameter | unit | start | estimate ± s.e. | rel. s.e. |" + (" true |" if truth else "")
-        sep = "|---|---|---|---|---|" + ("---|" if truth else "")
-        out = [head, sep]
-        for i, n in enumerate(self.names):
-            est, se = self.estimates[i], self.stderr[i]
-            rel = abs(se / est) if est != 0 else float("inf")
-            row = f"| `{n}` | {self.units[i]} | {self.start[i]:.5g} | {est:.5g} ± {se:.2g} | {100 * rel:.2g} % |"
-            if truth:
-                tv = truth.get(n)
-                row += f" {tv:.5g} |" if tv is not None else " - |"
-            out.append(row)
-        return "\n".join(out)
+        rel = [f"{100 * abs(se / est):.2g} %" if est != 0 else "inf %" for est, se in zip(self.estimates, self.stderr)]
+        return parameter_table(self.names, self.units, self.start, self.estimates, self.stderr, ("rel. s.e.", rel),
+                               truth)
 
     def summary(self) -> str:
         """A few lines: status, loss, σ̂², N, and the identifiability warnings."""

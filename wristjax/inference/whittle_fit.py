@@ -36,7 +36,7 @@ from ..signal import check_band
 from ..linear import frequency_response, linearise
 from ..tremor.stochastic import TremorDrive, drive_psd, fit_resonator_psd
 from . import lm
-from .problem import FreeParam, apply_free, natural, parse_free
+from .problem import FreeParam, FreeSpace, apply_free, natural, parse_free
 from .whittle_result import WhittleResult, build_result
 from .whittle import (WHITTLE_BAND, WhittleSegment, autocovariance_from_psd, deviance_residuals,
                       expected_periodogram, periodogram, whittle_nll)
@@ -197,7 +197,7 @@ def _trace(data):
 
 
 @dataclass
-class WhittleProblem:
+class WhittleProblem(FreeSpace):
     """Everything :func:`fit_whittle` needs (see :func:`make_whittle_problem`).
 
     Functions of the natural free values x (P,): ``expected(x)`` -> (K,) the model's expected
@@ -229,14 +229,6 @@ class WhittleProblem:
     @property
     def names(self) -> list:
         return [fp.name for fp in self.spec]
-
-    @property
-    def z0(self) -> np.ndarray:
-        return np.array([fp.to_z(fp.start) for fp in self.spec])
-
-    def natural(self, z):
-        x, d = natural(jnp.asarray(z), self.spec)
-        return np.asarray(x), np.asarray(d)
 
     def unpack(self, x):
         """Natural x (P,) -> (Params, TremorDrive, gyro_noise [rad/s])."""

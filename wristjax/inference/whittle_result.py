@@ -12,6 +12,7 @@ import numpy as np
 from ..params import Params
 from ..tremor.stochastic import TremorDrive
 from .uncertainty import IdentifiabilityWarning, hessian_uncertainty
+from .result import parameter_table
 from ..signal import frame_spectra, spectral_peak
 from .whittle import autocovariance_from_psd, expected_welch, model_rate_psd
 
@@ -120,16 +121,8 @@ class WhittleResult:
 
     def table(self, truth: dict | None = None) -> str:
         """Markdown table: parameter, unit, start, estimate ± s.e. (Hessian), Fisher s.e. (and truth)."""
-        out = ["| parameter | unit | start | estimate ± s.e. | Fisher s.e. |" + (" true |" if truth else ""),
-               "|---|---|---|---|---|" + ("---|" if truth else "")]
-        for i, n in enumerate(self.names):
-            row = (f"| `{n}` | {self.units[i]} | {self.start[i]:.5g} | {self.estimates[i]:.5g} ± "
-                   f"{self.stderr[i]:.2g} | {self.stderr_fisher[i]:.2g} |")
-            if truth:
-                tv = truth.get(n)
-                row += f" {tv:.5g} |" if tv is not None else " - |"
-            out.append(row)
-        return "\n".join(out)
+        return parameter_table(self.names, self.units, self.start, self.estimates, self.stderr,
+                               ("Fisher s.e.", [f"{v:.2g}" for v in self.stderr_fisher]), truth)
 
     def summary(self) -> str:
         """Status, likelihood, the identifiability messages and the assumptions."""
