@@ -40,7 +40,7 @@ import hashlib
 import json
 import time
 from dataclasses import dataclass, field
-from functools import partial
+from functools import lru_cache, partial
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +48,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .distributed import barrier, gather, process_rows, read_process_shards, sharded_points, write_process_shard
 from .io import read_toml, write_csv, write_json, write_npz
 from .params import JOINT_FIELDS, MUSCLE_FIELDS, MUSCLES, default_params, load_params, save_params, validate_params
 from .plotting import plot_maps
@@ -57,7 +58,7 @@ from .statics.equilibrium import map_rows
 from .statics.release import STATUS_NAMES
 from .statics.zero_torque import zero_torque_curve
 
-__all__ = ["SweepSpec", "load_sweep", "parse_sweep", "run_sweep", "plot_maps"]
+__all__ = ["SweepSpec", "load_sweep", "parse_sweep", "run_sweep", "run_distributed_sweep", "plot_maps"]
 
 _SECTIONS = {
     "sweep": {"name", "n", "variant", "stiffness", "chunk_rows", "muscles", "params_file", "u_h", "M_e"},
@@ -225,6 +226,50 @@ def _chunk(params, ef_idx, ee_idx, levels, u_h_M_e, opts):
     return {k: rows[k] for k in MAP_FIELDS}
 
 
+def _key_and_params(spec, params):
+    """The resume key and the parameter set of a sweep (``params`` replaces the sweep's own)."""
+    if params is None:
+        return spec.key(), spec.params()
+    if spec.overrides:
+        params = params.replace(**spec.overrides)
+    h = hashlib.sha256(spec.key().encode())
+    for leaf in jax.tree.leaves(params):
+        h.update(np.asarray(leaf).tobytes())
+    h.update(repr(params.names).encode())
+    return h.hexdigest()[:16], params
+
+
+def _check_meta(chunks_dir, key, spec, log):
+    """Discard the chunks (and per-process parts) of another definition; write ``meta.json``."""
+    chunks_dir.mkdir(parents=True, exist_ok=True)
+    meta_path = chunks_dir / "meta.json"
+    if meta_path.exists():
+        try:
+            old = json.loads(meta_path.read_text()).get("key")
+        except (ValueError, OSError):
+            old = None
+        if old != key:
+            log("sweep definition changed: discarding the old chunks")
+            for f in [*chunks_dir.glob("rows_*.npz"), *chunks_dir.glob("parts/rows_*.npz")]:
+                f.unlink()
+    write_json(meta_path, dict(key=key, name=spec.name, n=spec.n, chunk_rows=spec.chunk_rows))
+
+
+def _setup(spec, params):
+    opts = static_options(variant=spec.variant, stiffness_method=spec.stiffness)
+    dt = dtype_of(params)
+    n, R = spec.n, min(spec.chunk_rows, spec.n)
+    levels = jnp.linspace(0.0, 1.0, n, dtype=dt)
+    return opts, levels, u_h_vector(params, spec.u_h), jnp.asarray(spec.M_e, dt), n, R, -(-n // R)
+
+
+def _chunk_points(c, n, R):
+    """Chunk ``c``: rows r0..r1-1, its file name and the (padded, fixed-shape) point indices."""
+    r0, r1 = c * R, min((c + 1) * R, n)
+    rows = np.minimum(np.arange(r0, r0 + R), n - 1)  # fixed chunk shape (last chunk padded): one compilation
+    return r0, r1, f"rows_{r0:05d}_{r1:05d}.npz", np.repeat(rows, n), np.tile(np.arange(n), R)
+
+
 def run_sweep(spec: SweepSpec, out, *, params=None, max_chunks: int | None = None, quiet: bool = False,
               progress: Progress | None = None) -> dict:
     """Run (or resume) a sweep into the folder ``out``.
@@ -250,51 +295,20 @@ def run_sweep(spec: SweepSpec, out, *, params=None, max_chunks: int | None = Non
     log = reporter(False if quiet else progress)
     out = Path(out)
     chunks_dir = out / "chunks"
-    chunks_dir.mkdir(parents=True, exist_ok=True)
-    if params is not None:
-        if spec.overrides:
-            params = params.replace(**spec.overrides)
-        h = hashlib.sha256(spec.key().encode())
-        for leaf in jax.tree.leaves(params):
-            h.update(np.asarray(leaf).tobytes())
-        h.update(repr(params.names).encode())
-        key = h.hexdigest()[:16]
-    else:
-        key = spec.key()
-        params = spec.params()
-    meta_path = chunks_dir / "meta.json"
-    if meta_path.exists():
-        try:
-            old = json.loads(meta_path.read_text()).get("key")
-        except (ValueError, OSError):
-            old = None
-        if old != key:
-            log("sweep definition changed: discarding the old chunks")
-            for f in chunks_dir.glob("rows_*.npz"):
-                f.unlink()
-    write_json(meta_path, dict(key=key, name=spec.name, n=spec.n, chunk_rows=spec.chunk_rows))
-    opts = static_options(variant=spec.variant, stiffness_method=spec.stiffness)
-    dt = dtype_of(params)
-    n, R = spec.n, min(spec.chunk_rows, spec.n)
-    levels = jnp.linspace(0.0, 1.0, n, dtype=dt)
-    u_h = u_h_vector(params, spec.u_h)
-    M_e = jnp.asarray(spec.M_e, dt)
-    n_chunks = -(-n // R)
+    key, params = _key_and_params(spec, params)
+    _check_meta(chunks_dir, key, spec, log)
+    opts, levels, u_h, M_e, n, R, n_chunks = _setup(spec, params)
     computed, skipped = [], []
     t_start = time.time()
     for c in range(n_chunks):
-        r0, r1 = c * R, min((c + 1) * R, n)
-        path = chunks_dir / f"rows_{r0:05d}_{r1:05d}.npz"
+        r0, r1, name, I, K = _chunk_points(c, n, R)
+        path = chunks_dir / name
         if path.exists():
             skipped.append(c)
             continue
         if max_chunks is not None and len(computed) >= max_chunks:
             log(f"stopped after {len(computed)} new chunks (max_chunks); rerun to resume")
             return dict(complete=False, computed=computed, skipped=skipped, files=[])
-        rows = np.arange(r0, r0 + R)  # fixed chunk shape (last chunk padded): one compilation
-        rows = np.minimum(rows, n - 1)
-        I = np.repeat(rows, n)
-        K = np.tile(np.arange(n), R)
         t0 = time.time()
         res = _chunk(params, jnp.asarray(I), jnp.asarray(K), levels, (u_h, M_e), opts)
         res = {k: np.asarray(v).reshape((R, n) + np.shape(v)[1:])[: r1 - r0] for k, v in res.items()}
@@ -331,6 +345,73 @@ def run_sweep(spec: SweepSpec, out, *, params=None, max_chunks: int | None = Non
         files += plot_maps(out, EF, EE, full, cv, title=spec.name, surfaces=spec.surfaces)
     log(f"done: {len(computed)} chunks computed, {len(skipped)} reused; results in {out}/")
     return dict(complete=True, computed=computed, skipped=skipped, files=[str(f) for f in files], summary=summary)
+
+
+@lru_cache(maxsize=8)
+def _map_fn(opts):
+    def local(i, k, params, levels, u_h, M_e):
+        rows = map_rows(params, i, k, levels, u_h, M_e, opts)
+        return {f: rows[f] for f in MAP_FIELDS}
+
+    return local
+
+
+def run_distributed_sweep(spec: SweepSpec, out, *, params=None, max_chunks: int | None = None,
+                          quiet: bool = False, progress: Progress | None = None, mesh=None) -> dict:
+    """:func:`run_sweep` over the devices of every process (``wristjax.distributed``); call it in every process.
+
+    Each chunk of grid rows is one :func:`wristjax.distributed.sharded_points` call over ``mesh``
+    (default: every device of every process); each process writes its rows of it atomically to
+    ``out/chunks/parts/rows_<r0>_<r1>.p<id>of<count>.npz``; process 0 joins the parts of a chunk
+    into the chunk file of :func:`run_sweep` and then runs ``run_sweep`` on the finished chunks
+    (assembly, zero-torque curve, figures).  Resume: a chunk is skipped when its chunk file or all
+    its parts exist on every process (the same decision everywhere).  The processes must share ``out``.
+
+    Returns:
+        on process 0 the dict of :func:`run_sweep`; elsewhere ``complete``, ``computed``, ``skipped``,
+        ``process_id``.  ``computed``/``skipped`` are the same on every process.
+    """
+    log = reporter(False if (quiet or jax.process_index() != 0) else progress)
+    out = Path(out)
+    chunks_dir = out / "chunks"
+    pid, n_proc = jax.process_index(), jax.process_count()
+    params_in = params
+    key, params = _key_and_params(spec, params)
+    if pid == 0:
+        _check_meta(chunks_dir, key, spec, log)
+    barrier("wristjax-sweep-meta")
+    opts, levels, u_h, M_e, n, R, n_chunks = _setup(spec, params)
+    fn = _map_fn(opts)
+    computed, skipped, stopped = [], [], False
+    for c in range(n_chunks):
+        r0, r1, name, I, K = _chunk_points(c, n, R)
+        part = chunks_dir / "parts" / name.replace(".npz", f".p{pid:04d}of{n_proc:04d}.npz")
+        have = (chunks_dir / name).exists() or part.exists()
+        if bool(np.all(gather(np.asarray([have])))):
+            skipped.append(c)
+            continue
+        if max_chunks is not None and len(computed) >= max_chunks:
+            stopped = True
+            break
+        t0 = time.time()
+        res = sharded_points(fn, (I, K), (params, levels, u_h, M_e), mesh=mesh)
+        write_process_shard(part, res, n=len(I))
+        computed.append(c)
+        log(f"chunk {c + 1}/{n_chunks} (rows {r0}-{r1 - 1}) on {n_proc} processes in {time.time() - t0:.1f} s")
+    barrier("wristjax-sweep-parts")
+    if pid != 0:
+        return dict(complete=not stopped, computed=computed, skipped=skipped, process_id=pid)
+    for c in range(n_chunks):
+        r0, r1, name, _, _ = _chunk_points(c, n, R)
+        paths = sorted((chunks_dir / "parts").glob(name.replace(".npz", f".p*of{n_proc:04d}.npz")))
+        if not (chunks_dir / name).exists() and len(paths) == n_proc:
+            rows = read_process_shards(paths)
+            write_npz(chunks_dir / name, **{k: v.reshape((R, n) + v.shape[1:])[: r1 - r0] for k, v in rows.items()})
+    if stopped:
+        log(f"stopped after {len(computed)} new chunks (max_chunks); rerun to resume")
+        return dict(complete=False, computed=computed, skipped=skipped, files=[])
+    res = run_sweep(spec, out, params=params_in, quiet=quiet, progress=progress)
+    return dict(res, computed=computed, skipped=skipped)
 
 
 def _summary(spec, full, cv, exists) -> dict:
