@@ -132,7 +132,7 @@ def _compiled(fn, mesh, n_points, n_replicated):
     """One jitted shard_map per (function, mesh, arity): a second batch of the same shapes does not compile."""
     axis = mesh.axis_names[0]
     return jax.jit(jax.shard_map(fn, mesh=mesh, in_specs=(P(axis),) * n_points + (P(),) * n_replicated,
-                                 out_specs=P(axis)))
+                                 out_specs=P(axis), check_vma=False))  # per-point work, no collectives
 
 
 def sharded_tremor_points(params, variant, e_af, e_ae, amp, freq, k_c, t_start, *, duration, dt, save_every,
