@@ -22,7 +22,7 @@ WORKER = textwrap.dedent("""
     from wristjax.backend import use_exact_cpu_fusions
     use_exact_cpu_fusions()
     from wristjax import distributed as D
-    pid, port, out = int(sys.argv[1]), sys.argv[2], sys.argv[3]
+    pid, port, out, tremor = int(sys.argv[1]), sys.argv[2], sys.argv[3], sys.argv[4] == "tremor"
     info = D.initialize(f"127.0.0.1:{port}", 2, pid, timeout_s=120)
     import jax
     jax.config.update("jax_enable_x64", True)
@@ -40,7 +40,7 @@ WORKER = textwrap.dedent("""
     x = (rng.uniform(0.05, 0.3, B), rng.uniform(0.05, 0.3, B), np.full(B, 0.05), rng.uniform(4, 8, B),
          np.zeros(B))
     kw = dict(duration=0.1, dt=2e-4, save_every=10)
-    g = D.gather(D.sharded_tremor_points(p, "full", *x, 0.02, **kw), n=B)
+    g = D.gather(D.sharded_tremor_points(p, "full", *x, 0.02, **kw), n=B) if tremor else None
     r = dict(info=info, first=[first["complete"], first["computed"], first["skipped"]],
              second=[second["complete"], second["computed"], second["skipped"]])
     if pid == 0:
@@ -49,6 +49,7 @@ WORKER = textwrap.dedent("""
             r["map_diff"] = max(float(np.max(np.abs(z[k] - np.asarray(getattr(ref, k)))))
                                 for k in ("theta", "k_c", "k_total", "residual"))
             r["map_status_same"] = bool(np.all(z["status"] == np.asarray(ref.status)))
+    if pid == 0 and tremor:
         m, ok, st = batched_points(p, "full", *x, 0.02, **kw)
         pairs = [(np.asarray(a, float), np.asarray(b, float)) for a, b in zip(jax.tree.leaves(m), jax.tree.leaves(g[0]))]
         r["tremor_nan_same"] = all(bool(np.all(np.isnan(a) == np.isnan(b))) for a, b in pairs)
@@ -65,11 +66,11 @@ def _free_port():
         return s.getsockname()[1]
 
 
-def test_two_processes_equal_one(tmp_path):
+def _run_two(tmp_path, what):
     port = str(_free_port())
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     env.pop("XLA_FLAGS", None)  # one CPU device per process
-    procs = [subprocess.Popen([sys.executable, "-c", WORKER, str(i), port, str(tmp_path / "out")], env=env,
+    procs = [subprocess.Popen([sys.executable, "-c", WORKER, str(i), port, str(tmp_path / "out"), what], env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for i in range(2)]
     outs = []
     try:
@@ -89,10 +90,20 @@ def test_two_processes_equal_one(tmp_path):
         assert r["second"] == [True, [1, 2], [0]]  # resumed: chunk 0 reused from the parts on disk
     r0 = res[0]
     assert r0["map_diff"] <= 1e-12 and r0["map_status_same"], r0
-    assert r0["tremor_diff"] <= 1e-12 and r0["tremor_status_same"] and r0["tremor_nan_same"], r0
-    assert r0["tremor_finite"] > 0, r0  # the comparison is not all NaN
     parts = sorted(p.name for p in (tmp_path / "out" / "chunks" / "parts").iterdir())
     assert parts == [f"rows_{a:05d}_{b:05d}.p{i:04d}of0002.npz" for a, b in ((0, 3), (3, 6), (6, 7)) for i in (0, 1)]
+    return r0
+
+
+def test_two_processes_map_equals_one(tmp_path):
+    _run_two(tmp_path, "map")
+
+
+@pytest.mark.slow
+def test_two_processes_map_and_tremor_equal_one(tmp_path):
+    r0 = _run_two(tmp_path, "tremor")
+    assert r0["tremor_diff"] <= 1e-12 and r0["tremor_status_same"] and r0["tremor_nan_same"], r0
+    assert r0["tremor_finite"] > 0, r0  # the comparison is not all NaN
 
 
 def test_initialize_rejects_bad_ids():

@@ -6,7 +6,8 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from ..sweeps import load_sweep, run_sweep
+from .. import distributed
+from ..sweeps import load_sweep, run_distributed_sweep, run_sweep
 from ..params_io import apply_settings
 from ._common import add_shared_options, check_int, load_params_from_args, progress, start_output
 
@@ -20,11 +21,20 @@ def register(sub) -> None:
     add_shared_options(p, None, "results folder (default: results/sweeps/<name>); --params/--muscles replace "
                        "the file's params_file/muscles, its [overrides] still apply, then every --set")
     p.add_argument("--max-chunks", type=int, default=None, help="stop after this many new chunks, >= 1 (resume later)")
+    p.add_argument("--distributed", action="store_true",
+                   help="one of several processes (jax.distributed): join them (JAX_COORDINATOR_ADDRESS, "
+                        "JAX_NUM_PROCESSES, JAX_PROCESS_ID, or SLURM's variables) and split every chunk over the "
+                        "devices of all; each process writes its part to OUT/chunks/parts/, process 0 the results")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     check_int("--max-chunks", args.max_chunks, 1)
+    lead = True
+    if getattr(args, "distributed", False):
+        info = distributed.initialize()  # before the first computation
+        lead = info["process_id"] == 0
+        progress(f"process {info['process_id']} of {info['num_processes']} ({info['global_devices']} devices)")
     spec = load_sweep(args.sweep_file)
     params = None
     if args.params is not None or args.muscles is not None or args.set:
@@ -41,9 +51,13 @@ def run(args: argparse.Namespace) -> int:
         except ValueError as e:
             raise ValueError(f"{args.sweep_file}: {e}") from None
     out = args.out if args.out is not None else Path("results/sweeps") / spec.name
-    start_output(args, out, params if params is not None else spec.params())
-    progress(f"sweep '{spec.name}': {spec.n}x{spec.n} grid, variant {spec.variant}, into {out}/")
-    res = run_sweep(spec, out, params=params, max_chunks=args.max_chunks)
+    if lead:
+        start_output(args, out, params if params is not None else spec.params())
+        progress(f"sweep '{spec.name}': {spec.n}x{spec.n} grid, variant {spec.variant}, into {out}/")
+    runner = run_distributed_sweep if getattr(args, "distributed", False) else run_sweep
+    res = runner(spec, out, params=params, max_chunks=args.max_chunks)
+    if not lead:
+        return 0
     if not res["complete"]:
         progress("sweep interrupted; rerun the same command to resume")
         return 0
