@@ -54,8 +54,8 @@ WORKER = textwrap.dedent("""
         pairs = [(np.asarray(a, float), np.asarray(b, float)) for a, b in zip(jax.tree.leaves(m), jax.tree.leaves(g[0]))]
         r["tremor_nan_same"] = all(bool(np.all(np.isnan(a) == np.isnan(b))) for a, b in pairs)
         # relative to the size of each metric (the batch of 3 per device and the batch of 5 round differently
-        # over the simulated steps; the map, a solve per point, agrees to 1e-15)
-        r["tremor_diff"] = max(float(np.nanmax(np.abs(a - b) / np.maximum(np.abs(a), 1e-300), initial=0.0))
+        # over the simulated steps: ~1e-12 absolute on phases of ~1 rad; the map, a solve per point, 1e-15)
+        r["tremor_diff"] = max(float(np.nanmax(np.abs(a - b), initial=0.0) / max(np.nanmax(np.abs(a), initial=0.0), 1e-300))
                                for a, b in pairs)
         r["tremor_abs_diff"] = max(float(np.nanmax(np.abs(a - b), initial=0.0)) for a, b in pairs)
         r["tremor_finite"] = int(sum(np.isfinite(a).sum() for a, _ in pairs))
