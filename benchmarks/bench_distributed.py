@@ -103,7 +103,7 @@ def compare(f1, f2) -> dict:
                 dk = float(np.nanmax(np.abs(x - y), initial=0.0))
                 per[k] = dict(max_abs_diff=dk, max_abs_value=float(np.nanmax(np.abs(x), initial=0.0)))
                 d = max(d, dk)
-                rel = max(rel, float(np.nanmax(np.abs(x - y) / np.maximum(np.abs(x), 1e-300), initial=0.0)))
+                rel = max(rel, dk / max(per[k]["max_abs_value"], 1e-300))  # scaled by the field's largest value
             out[pre] = dict(max_abs_diff=d, max_rel_diff=rel, per_field=per, nan_positions_same=nan_same,
                             status_same=bool(np.all(a[f"{pre}_status"] == b[f"{pre}_status"])))
         return out
@@ -140,7 +140,7 @@ def main(argv=None) -> int:
              f"{os.cpu_count()} CPU cores; load average before {load0[0]:.2f}, after {load1[0]:.2f} "
              "(the cores are shared with other work).", "",
              "| job | 1 process: first call [s] | run [s] | 2 processes: first call [s] | run [s] | speed-up (run) "
-             "| max abs diff | max rel diff | statuses identical |", "|---|---|---|---|---|---|---|---|---|"]
+             "| max abs diff | max diff / field's max | statuses identical |", "|---|---|---|---|---|---|---|---|---|"]
     for k in ("map", "tremor"):
         lines.append(f"| {k} | {one[k]['first_s']:.2f} | {one[k]['run_s']:.2f} | {two[k]['first_s']:.2f} | "
                      f"{two[k]['run_s']:.2f} | {res['speedup_run'][k]:.2f} | {eq[k]['max_abs_diff']:.3g} | "
