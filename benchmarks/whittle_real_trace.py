@@ -36,7 +36,7 @@ import wristjax as wj  # noqa: E402
 from wristjax.plotting import plot_whittle_spectrum  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-REAL = ROOT.parent / "shared" / "data" / "paradigma_ppp_watch" / "gyroscope_0_365s.csv"
+REAL = ROOT / "data" / "paradigma_ppp_watch" / "gyroscope_0_365s.csv"
 OUT = Path(__file__).resolve().parent / "results"
 
 

@@ -1,5 +1,5 @@
 """``wristjax imu`` and ``wristjax prescribe`` (issue 14 items 2 and 6): files, summary.json keys, errors
-naming the flag, and the shipped real watch trace (skipped where ../shared/data is absent)."""
+naming the flag, and the shipped real watch trace (shipped in data/)."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from wristjax.commands.prescribe import is_recording
 REPO = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).parent / "data"
 #: the shipped real trace, relative to the repository root (not copied into the repo)
-REAL = REPO / ".." / "shared" / "data" / "paradigma_ppp_watch" / "gyroscope_0_365s.csv"
+REAL = REPO / "data" / "paradigma_ppp_watch" / "gyroscope_0_365s.csv"
 F_TREMOR = 5.5
 
 
@@ -112,7 +112,6 @@ def test_prescribe_recording_format_and_errors(tmp_path, capsys, trace):
     assert not (tmp_path / "c").exists()
 
 
-@pytest.mark.skipif(not REAL.exists(), reason="the shared real trace (../shared/data) is not present")
 def test_real_watch_trace_first_150_s(tmp_path):
     """The shipped Parkinson's watch trace (first 150 s, header kept): episodes in the 3-8 Hz band."""
     lines = REAL.read_text().splitlines()

@@ -19,7 +19,7 @@ from wristjax.plotting import plot_episodes  # noqa: E402
 from wristjax.signal import frame_spectra, half_power_band, welch_psd  # noqa: E402
 from wristjax.tremor.stochastic import TremorDrive, sample_drive  # noqa: E402
 
-REAL = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "paradigma_ppp_watch" / "gyroscope_0_365s.csv"
+REAL = Path(__file__).resolve().parents[1] / "data" / "paradigma_ppp_watch" / "gyroscope_0_365s.csv"
 FS = 100.0
 
 
@@ -122,7 +122,6 @@ def test_figure(tmp_path):
     assert out.stat().st_size > 10_000
 
 
-@pytest.mark.skipif(not REAL.exists(), reason="the shared real trace is not beside this checkout")
 def test_real_trace_tremor_where_its_readme_says():
     """The README of ../shared/data/paradigma_ppp_watch/ reports tremor near t = 170 s, 210-225 s and
     250-365 s with 60-90 % of the 0.5-20 Hz power in 3-8 Hz and rms 1-3 deg/s: the detector (defaults)

@@ -13,7 +13,7 @@ from wristjax.data.imu import Events, load_events, load_imu, tremor_axis
 
 REPO = Path(__file__).resolve().parents[1]
 #: the shipped real trace, relative to the repository root (not copied into the repo)
-REAL = REPO / ".." / "shared" / "data" / "paradigma_ppp_watch" / "gyroscope_0_365s.csv"
+REAL = REPO / "data" / "paradigma_ppp_watch" / "gyroscope_0_365s.csv"
 DEG = math.pi / 180
 
 

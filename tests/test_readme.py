@@ -71,10 +71,10 @@ def test_snippet_parses_and_names_exist(block):
 
 
 def _scratch(tmp_path: Path) -> Path:
-    """A folder where README's relative paths (tests/, sweeps/, ../shared) resolve as from the repo root."""
+    """A folder where README's relative paths (tests/, sweeps/, data/, ../shared) resolve as from the repo root."""
     work = tmp_path / "repo"
     work.mkdir()
-    for name in ("tests", "sweeps"):
+    for name in ("tests", "sweeps", "data"):
         (work / name).symlink_to(ROOT / name)
     shared = ROOT.parent / "shared"
     if shared.exists():
@@ -86,8 +86,6 @@ def _scratch(tmp_path: Path) -> Path:
 @pytest.mark.parametrize("block", BLOCKS, ids=IDS)
 def test_snippet_runs(block, tmp_path, monkeypatch, capsys):
     heading, line, code = block
-    if "../shared/" in code and not (ROOT.parent / "shared").exists():
-        pytest.skip("../shared is not beside the checkout")
     monkeypatch.chdir(_scratch(tmp_path))
     ns: dict = {}
     exec(compile(SETUP, "README setup", "exec"), ns)  # noqa: S102  (the README's own code)

@@ -1,5 +1,5 @@
 """The Whittle likelihood under an unknown stochastic drive (issue 14 item 4): expectation, gradient, recovery,
-identifiability refusals, the shared zero-sensitivity check, and the real trace (skipped without ../shared/data).
+identifiability refusals, the shared zero-sensitivity check, and the real trace (shipped in data/).
 
 Cheap problems: the passive joint ("no_muscle" linearisation, one condition), data drawn as a stationary
 Gaussian series with the model's own spectrum (circulant embedding of a series 8 times longer, so the
@@ -22,7 +22,7 @@ from wristjax.inference.whittle import (autocovariance_from_psd, deviance_residu
 from wristjax.inference.whittle_fit import make_whittle_problem
 
 FS = 100.0
-REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "paradigma_ppp_watch" / "gyroscope_0_365s.csv"
+REAL = Path(__file__).resolve().parents[1] / "data" / "paradigma_ppp_watch" / "gyroscope_0_365s.csv"
 TRUE_DRIVE = wj.TremorDrive(5.5, 0.35, 0.01)
 NOISE = 0.02
 
@@ -165,7 +165,6 @@ def test_periodogram_normalisation():
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not REAL.exists(), reason="the shared real trace is not beside this checkout")
 def test_real_trace_drive_fit_reproduces_the_measured_spectrum():
     """load_imu -> detect_episodes -> drive fit on the episodes of the dominant tremor state (peak within
     0.75 Hz of the median frame peak; no FES: muscles from the defaults, J held; simplified linearisation,
