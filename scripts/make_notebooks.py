@@ -468,7 +468,7 @@ plt.plot(c["u_c0"], c["reduction"], label="predicted reduction")
 plt.axhline(pres.target_reduction, ls="--", color="k", lw=0.8, label="target")
 plt.plot([pres.u_c0], [pres.predicted_reduction], "ro", label="prescribed")
 plt.xlabel("u_c0 on C0"); plt.ylabel("reduction of tremor-band rate rms"); plt.legend(fontsize=8);'''),
-    md("""## The answer in words
+    md("""## Answer in words
 
 On the shipped trace the detector finds ten tremor episodes (peaks 3–6.5 Hz, most near 5 Hz).  With
 the default muscles the model predicts that a light co-contraction on the zero-torque curve, u_c0 ≈
