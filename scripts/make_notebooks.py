@@ -432,7 +432,8 @@ print(f"{imu.n} samples at {imu.fs:g} Hz; flexion rate from {imu.axis.method} ({
 episodes = wj.detect_episodes(imu.t, imu.rate)
 for e in episodes.episodes:
     print(f"{e.t_start_s:6.1f}-{e.t_end_s:6.1f} s  peak {e.peak_frequency_hz:.2f} Hz  rms {e.rms_rad_s:.4f} rad/s")
-fig = wj.plotting.plot_episodes(episodes, imu.t, imu.rate, title=TRACE.name)'''),
+from wristjax.plotting import plot_episodes
+fig = plot_episodes(episodes, imu.t, imu.rate, title=TRACE.name)'''),
     md("""## 2. The tremor drive
 
 With no FES condition the recording cannot identify the muscles (J, the F0 scales, k_p, b_p and the

@@ -112,6 +112,7 @@ def test_prescribe_recording_format_and_errors(tmp_path, capsys, trace):
     assert not (tmp_path / "c").exists()
 
 
+@pytest.mark.slow  # the main job's real_trace stage runs the whole trace; this keeps the default run < 8 min
 def test_real_watch_trace_first_150_s(tmp_path):
     """The shipped Parkinson's watch trace (first 150 s, header kept): episodes in the 3-8 Hz band."""
     lines = REAL.read_text().splitlines()

@@ -1,6 +1,6 @@
 """Figures of the static maps and of tremor episodes in IMU traces (kept apart from the numerics).
 
-matplotlib is imported inside :func:`plot_maps` and :func:`plot_episodes` (with the Agg backend): it is
+matplotlib is imported through :func:`pyplot` (Agg unless a notebook's inline backend is active): it is
 heavy to import and only figure-writing callers need it.
 """
 
@@ -21,6 +21,19 @@ VARIANT_STYLES = {v: dict(color=FIG5_COLORS[v], ls=ls) for v, ls in
                   (("no_muscle", "-"), ("full", "--"), ("simplified", ":"), ("reduced", "-."))}
 #: marker of each variant where the line style already encodes something else (attenuation figures)
 VARIANT_MARKERS = {"no_muscle": "x", "full": "o", "simplified": "s", "reduced": "^"}
+
+
+def pyplot():
+    """matplotlib.pyplot, switched to the file-only Agg backend unless a notebook's inline backend
+    (or Agg) is active: figures are written to files, and shown where a notebook can show them."""
+    import matplotlib  # noqa: PLC0415  (optional heavy dependency, loaded for figures only)
+
+    backend = matplotlib.get_backend().lower()
+    if backend != "agg" and "inline" not in backend:
+        matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    return plt
 
 _MAPS = (("equilibrium", "theta", "θ* [rad] (+ flexion)", "equilibrium angle (paper Fig. 6)"),
          ("stiffness", "k_c", "k_c [N·m/rad]", "co-contraction stiffness (paper Fig. 7)"))
@@ -68,10 +81,7 @@ def plot_maps(out, EF, EE, full, cv, title="", surfaces: bool = False) -> list:
     Returns:
         list of written paths.
     """
-    import matplotlib  # noqa: PLC0415  (deferred heavy import)
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    plt = pyplot()
 
     out = Path(out)
     files = []
@@ -106,11 +116,7 @@ def plot_episodes(result, t=None, rate=None, *, f_max: float = 15.0, title: str 
     Returns:
         the matplotlib Figure (closed when saved).
     """
-    import matplotlib  # noqa: PLC0415  (optional heavy dependency, loaded for figures only)
-
-    if matplotlib.get_backend().lower() not in ("agg", "module://matplotlib_inline.backend_inline"):
-        matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    plt = pyplot()
 
     s = result.settings
     lo, hi = s["band"]
@@ -185,11 +191,7 @@ def plot_whittle_spectrum(check: dict, *, title: str = "", f_max: float = 15.0, 
     Returns:
         the matplotlib Figure.
     """
-    import matplotlib  # noqa: PLC0415  (optional heavy dependency, loaded for figures only)
-
-    if matplotlib.get_backend().lower() not in ("agg", "module://matplotlib_inline.backend_inline"):
-        matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    plt = pyplot()
 
     f = np.asarray(check["f"])
     keep = (f > 0) & (f <= f_max)
