@@ -25,6 +25,7 @@ from ..params_io import save_params
 from ..trajectory import DEFAULT_DT
 from ._common import add_shared_options, check_int, check_positive, load_params_from_args, progress, start_output
 from ._truth import read_truth, truth_values
+from ..plotting import pyplot
 
 
 def register(sub) -> None:
@@ -70,10 +71,7 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import matplotlib  # noqa: PLC0415
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    plt = pyplot()
 
 
     _check_args(args)

@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 
 from ._common import add_shared_options, load_params_from_args, progress, start_output
+from ..plotting import pyplot
 
 
 def register(sub) -> None:
@@ -57,9 +58,7 @@ def run(args: argparse.Namespace) -> int:
 
 def run_study(params, out: Path, *, n_u=101, n_f=50, f_max=20.0, n_grid=21, n_claim=9) -> list[str]:
     """Compute and write every product (see the module docstring); returns the summary lines."""
-    import matplotlib  # noqa: PLC0415
-
-    matplotlib.use("Agg")
+    pyplot()  # the one backend guard (Agg outside a notebook)
     import numpy as np  # noqa: PLC0415
 
     from wristjax import impedance as I  # noqa: PLC0415

@@ -23,7 +23,7 @@ from ..data.recordings import FORMAT
 from ..impedance import impedance_at
 from ..inference import fit
 from ..io import save_figure, write_json
-from ..plotting import plot_episodes
+from ..plotting import plot_episodes, pyplot
 from ..prescription import drive_from_episodes, prescribe
 from ..signal import welch_psd
 from ..tremor.stochastic import drive_psd
@@ -145,10 +145,7 @@ def _band_of(episodes):
 
 def plot_prescription(pres, path):
     """Predicted reduction vs u_c0 (point estimate, band, target, chosen point) -> ``path``."""
-    import matplotlib  # noqa: PLC0415  (figures only)
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    plt = pyplot()
 
     c = pres.curve
     fig, ax = plt.subplots(figsize=(7, 4.2))
@@ -170,10 +167,7 @@ def plot_prescription(pres, path):
 
 def plot_spectrum(trace, episodes, params, drive, variant, path):
     """Measured flexion-rate PSD over the episodes vs the model's |H_ω|² S_drive (unstimulated) -> ``path``."""
-    import matplotlib  # noqa: PLC0415
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    plt = pyplot()
 
     t, x = trace["t"], trace["rate"]
     fs = 1.0 / float(np.median(np.diff(t)))

@@ -12,7 +12,7 @@ import numpy as np
 import wristjax as wj
 
 from ..io import TRAJECTORY_CSV_UNITS, save_figure, trajectory_arrays, write_csv, write_json, write_npz
-from ..plotting import VARIANT_STYLES
+from ..plotting import VARIANT_STYLES, pyplot
 from ..trajectory import DEFAULT_DT
 from ._common import add_shared_options, check_positive, load_params_from_args, progress, start_output
 
@@ -61,10 +61,7 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import matplotlib  # noqa: PLC0415
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    plt = pyplot()
 
 
     _check_args(args)

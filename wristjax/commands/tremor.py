@@ -30,7 +30,7 @@ import wristjax as wj
 
 from .. import tremor as T
 from ..io import TRAJECTORY_CSV_UNITS, read_toml, save_figure, trajectory_arrays, write_csv, write_json, write_npz
-from ..plotting import VARIANT_MARKERS, VARIANT_STYLES
+from ..plotting import VARIANT_MARKERS, VARIANT_STYLES, pyplot
 from ._common import add_shared_options, load_params_from_args, progress, start_output
 
 DEFAULT_CONFIG = {
@@ -269,9 +269,7 @@ def run(args: argparse.Namespace) -> int:
 
 def run_study(params, out: Path, cfg: dict) -> list[str]:
     """Run every enabled part of the study; returns the summary lines (also in summary.txt)."""
-    import matplotlib  # noqa: PLC0415
-
-    matplotlib.use("Agg")
+    pyplot()  # the one backend guard (Agg outside a notebook)
 
 
     out = Path(out)
