@@ -1,7 +1,8 @@
 """Convergence of the sinusoid fit from a user's start (issue 14 item 5): old vs new drive start.
 
 Run:  ``python benchmarks/fit_convergence_study.py [first_seed] [last_seed_exclusive]`` (default 0 20),
-then ``python benchmarks/fit_convergence_study.py --report`` to write
+``python benchmarks/fit_convergence_study.py --restarts-all FIRST LAST [N]`` (the fit with N batched
+restarts on every seed, resumable; rows in ``fit_convergence_restarts.jsonl``), then ``python benchmarks/fit_convergence_study.py --report`` to write
 ``benchmarks/results/fit_convergence.{json,md}`` from the finished seeds.  Each finished seed is
 appended as one JSON line to ``benchmarks/results/fit_convergence.jsonl``; a rerun skips the seeds
 already there (resume).
@@ -138,8 +139,18 @@ def report() -> dict:
     if rrows:
         lines += ["", "Batched restarts (`fit(..., n_restarts=N)`, restart 0 varpro, 1 given, others perturbed):", "",
                   "| seed | N | loss at truth | best loss | restart losses | status | wall [s] |", "|---|---|---|---|---|---|---|"]
+        for n_r in sorted({r["n_restarts"] for r in rrows}):
+            rows_n = {r["seed"]: r for r in rrows if r["n_restarts"] == n_r}  # the last row of each seed
+            n_ok = sum(r.get("loss_truth", truth_loss.get(s, math.nan)) * 1.05 >= r["loss"] for s, r in rows_n.items())
+            out["summary"][f"restarts_{n_r}"] = dict(at_noise_floor=n_ok, n=len(rows_n),
+                                                     median_wall_s=float(np.median([r["wall_s"] for r in
+                                                                                    rows_n.values()])))
+            lines.insert(lines.index("| arm | at noise floor | median final loss / loss at truth | median steps | "
+                                     "median wall [s] |") + 2,
+                         f"| fit(n_restarts={n_r}) (batched restarts) | {n_ok}/{len(rows_n)} | | | "
+                         f"{out['summary'][f'restarts_{n_r}']['median_wall_s']:.0f} |")
         for r in rrows:
-            lt = truth_loss.get(r["seed"], float("nan"))
+            lt = r.get("loss_truth", truth_loss.get(r["seed"], float("nan")))
             ok = " ✓" if r["loss"] <= 1.05 * lt else ""
             lines.append(f"| {r['seed']} | {r['n_restarts']} | {lt:.4g} | {r['loss']:.4g}{ok} | "
                          f"{', '.join(f'{v:.4g}' for v in r['restart_losses'])} | {r['status']} | {r['wall_s']:.0f} |")
@@ -179,13 +190,21 @@ def fig3_shipped(n_restarts: int = 4) -> dict:
 
 def restarts(seed: int, n_restarts: int = 4) -> dict:
     """One seed fitted with the default start and ``n_restarts`` batched restarts (restart 0: the
-    variable-projection start, 1: the given start, the others perturbed; the best is kept)."""
-    rec, p0, _, _, _ = case(seed)
+    variable-projection start, 1: the given start, the others perturbed; the best is kept).
+
+    The row carries the loss at the truth on the same problem (same dt and weights as the fit),
+    so a row stands on its own."""
+    rec, p0, truth, tdrv, fac = case(seed)
     t0 = time.perf_counter()
+    truth_prob = make_problem(rec, truth, free=FREE, drive0=tdrv)
+    loss_truth = float(truth_prob.loss(jax.numpy.asarray(truth_prob.z0)))
+    t1 = time.perf_counter()
     r = wj.fit(rec, p0, free=FREE, method="lm", n_restarts=n_restarts, progress=False)
     return dict(seed=seed, n_restarts=n_restarts, loss=float(r.loss), restart_losses=[float(v) for v in r.restart_losses],
-                best_restart=int(r.best_restart), status=r.status, n_steps=int(r.n_steps),
-                wall_s=time.perf_counter() - t0, estimates=dict(zip(r.names, map(float, r.estimates), strict=True)))
+                best_restart=int(r.best_restart), status=r.status, n_steps=int(r.n_steps), loss_truth=loss_truth,
+                at_noise_floor=bool(float(r.loss) <= 1.05 * loss_truth), factors=fac.tolist(),
+                f=tdrv["tremor_frequency"], wall_s=time.perf_counter() - t1, truth_eval_s=t1 - t0,
+                estimates=dict(zip(r.names, map(float, r.estimates), strict=True)))
 
 
 if __name__ == "__main__":
@@ -194,6 +213,24 @@ if __name__ == "__main__":
         with (RESULTS / "fit_convergence_restarts.jsonl").open("a") as fh:
             fh.write(json.dumps(row) + "\n")
         print(json.dumps(row))
+        sys.exit(0)
+    if sys.argv[1:2] == ["--restarts-all"]:
+        # every seed in [first, last) with N batched restarts, resumable (rows with the same N are kept)
+        first, last = int(sys.argv[2]), int(sys.argv[3])
+        n_r = int(sys.argv[4]) if len(sys.argv) > 4 else 4
+        rpath = RESULTS / "fit_convergence_restarts.jsonl"
+        done = set()
+        if rpath.exists():
+            done = {(r["seed"], r["n_restarts"]) for r in map(json.loads, rpath.read_text().splitlines())
+                    if "loss_truth" in r}
+        for s in range(first, last):
+            if (s, n_r) in done:
+                continue
+            row = restarts(s, n_r)
+            with rpath.open("a") as fh:
+                fh.write(json.dumps(row) + "\n")
+            print(json.dumps({k: row[k] for k in ("seed", "loss", "loss_truth", "at_noise_floor", "wall_s")}),
+                  flush=True)
         sys.exit(0)
     if sys.argv[1:2] == ["--fig3"]:
         sys.path.insert(0, str(Path(__file__).resolve().parents[1]))

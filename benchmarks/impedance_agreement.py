@@ -8,7 +8,7 @@ harmonic-balance small-signal response at the kinks (:func:`wristjax.linear.desc
 as attenuation (ratio to the no-muscle response) and phase.  Then the amplitude is swept at a
 few points to see where linearity breaks.
 
-    python -m benchmarks.impedance_agreement [--points 20] [--quick]
+    python -m benchmarks.impedance_agreement [--points 20] [--amplitudes 0.01,0.001] [--no-sweep] [--quick]
 
 Writes ``benchmarks/results/impedance_agreement.json`` and ``.md``.
 """
@@ -59,13 +59,17 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--points", type=int, default=20)
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--amplitudes", default="0.01,0.001",
+                    help="comma-separated tremor amplitudes [N·m] of the random-point tables (default 0.01,0.001)")
+    ap.add_argument("--no-sweep", action="store_true", help="skip the amplitude sweep at 4 fixed points")
     args = ap.parse_args(argv)
+    table_amplitudes = tuple(float(a) for a in args.amplitudes.split(","))
     p = wj.default_params()
     t0 = time.time()
     kw = dict(duration=2.0, t_transient=1.0) if args.quick else {}
     res = {"points": args.points, "tables": {}, "sweep": {}}
     lines = ["# Small-signal impedance vs simulation (issue 13)", ""]
-    for A in (0.01,):
+    for A in table_amplitudes:
         r = table(p, args.points, A, **kw)
         res["tables"][str(A)] = {k: np.asarray(v).tolist() for k, v in r.items()}
         lines += [f"## A = {A} N·m, {args.points} random points", "",
@@ -85,6 +89,12 @@ def main(argv=None):
                          f"{s['n_ok']}/{len(r['u_c0'])} ok")
         lines.append("")
         print("\n".join(lines), flush=True)
+    if args.no_sweep:
+        lines.append(f"\n(total {time.time() - t0:.0f} s)")
+        OUT.mkdir(parents=True, exist_ok=True)
+        (OUT / "impedance_agreement_tables.json").write_text(json.dumps(res, indent=1))
+        (OUT / "impedance_agreement_tables.md").write_text("\n".join(lines) + "\n")
+        return
     # amplitude sweep at 4 fixed points, all amplitudes in one call (paired points)
     us, fs = np.array([0.1, 0.1, 0.5, 0.9]), np.array([3.0, 8.0, 6.0, 12.0])
     AA = np.repeat(AMPLITUDES, len(us))
