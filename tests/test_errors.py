@@ -118,16 +118,12 @@ def test_dt_not_positive(p3, inp3, dt):
         _sim(p3, inp3, dt=dt)
 
 
-@pytest.mark.parametrize("dt", [3e-4, 1.5e-4, 1e-3])
-def test_dt_not_dividing_the_delay(p3, inp3, dt):
-    with pytest.raises(ValueError, match=r"^dt = .* must divide every reflex delay tau_d"):
+@pytest.mark.parametrize("dt", [0.0259, 0.05])
+def test_dt_longer_than_the_shortest_delay(p3, inp3, dt):
+    # any dt up to min tau_d works (the delay line is read at a fractional position); a longer one
+    # would read the reflex within the step that produces it
+    with pytest.raises(ValueError, match=r"^dt = .* s is longer than the shortest reflex delay"):
         _sim(p3, inp3, dt=dt)
-
-
-def test_five_muscle_set_needs_0_1_ms(p5):
-    inp5 = wj.make_inputs(5)
-    with pytest.raises(ValueError, match=r"ECU's 28.3 ms needs 0.1 ms"):
-        _sim(p5, inp5, dt=2e-4)
 
 
 @pytest.mark.parametrize("kw,match", [

@@ -182,7 +182,7 @@ def test_fig5_and_fig3_type_rates_match_the_reference_with_the_reflex_on():
     burst = (np.mod(ts * 5.0 + 1e-9, 1.0) < 0.5).astype(float)
     cc = (ts >= 3.0 - 1e-12).astype(float)
     stim = {"excitation_flexor": 0.38 * cc, "excitation_extensor": np.clip(0.13 * burst + 0.28 * cc, 0, 1)}
-    inp = wj.recording.recording_inputs(3, stim, ts)
+    inp = wj.data.recording_inputs(3, stim, ts)
     tr = wj.simulate(p, inp, duration=dur, save_every=50)
     hold = lambda col: (lambda s: float(col[min(int(math.floor(s * fs + 1e-9)), len(col) - 1)]))  # noqa: E731
     breaks = ts[1:][np.diff(stim["excitation_extensor"]) != 0]

@@ -4,9 +4,12 @@ Numerics (see ``benchmarks/integrator_study.py`` and README "Integrator"):
 
 * Continuous states (θ, ω, e_n, a, l_m, l_if, a_if) advance with fixed-step RK4.
 * The stretch reflex is a delay equation: each step's *average* reflex output
-  (the RK4-weighted mean of its stage values) enters a ring buffer and comes out
-  exactly n_d = τ_d / dt steps later, held over that step (MODEL.md §4/§8).
-  τ_d must be a whole number of steps; ``dt`` that does not divide it is an error.
+  (the RK4-weighted mean of its stage values) enters a ring buffer and is read
+  τ_d later, held over that step (MODEL.md §4/§8).  With τ_d / dt = n + φ
+  (n = floor, 0 <= φ < 1) the delayed signal averaged over step k is
+  (1 - φ) buf[k - n] + φ buf[k - n - 1]: exact for the piecewise-constant
+  step-average representation, identical to the whole-step read when dt divides
+  τ_d (φ = 0), and differentiable in τ_d.  Any dt <= min τ_d works (:func:`delay_steps`).
 * FES temporal recruitment e_at is integrated exactly over the pulses
   (:func:`wristjax.fes.temporal_step`); the activation dynamics see its exact step
   average, so results do not depend on how pulses fall on the time grid.
@@ -47,15 +50,38 @@ __all__ = ["Trajectory", "simulate", "initial_state", "DEFAULT_DT", "delay_steps
 _CONT = ("theta", "omega", "e_n", "a", "l_m", "l_if", "a_if")
 
 
+#: |τ_d/dt - round(τ_d/dt)| below this (relative) counts as a whole number of steps (φ = 0 exactly)
+_WHOLE_STEP_TOL = 1e-9
+
+
 def delay_steps(params: Params, dt: float) -> np.ndarray:
-    """Reflex delay of each muscle in whole steps; ValueError if dt does not divide τ_d."""
+    """Reflex delay of each muscle in steps, rounded UP to a whole number: ceil(τ_d / dt), (M,) int.
+
+    Its maximum is the ring-buffer size ``n_buffer`` of :func:`simulate` (a delay that is a whole
+    number of steps to within a relative 1e-9 counts as whole).  ValueError naming ``dt`` if
+    dt > min τ_d: the delayed reflex would then be read within the step that produces it.
+    """
     tau = np.asarray(params.muscles.tau_d, dtype=float)
-    n = np.rint(tau / dt)
-    if np.any(np.abs(n * dt - tau) > 1e-9 * np.maximum(tau, 1.0) + 1e-12) or np.any(n < 1):
+    r = tau / dt
+    whole = np.abs(r - np.rint(r)) <= _WHOLE_STEP_TOL * np.maximum(r, 1.0)
+    n = np.where(whole, np.rint(r), np.ceil(r))
+    if np.any(n < 1):
         raise ValueError(
-            f"dt = {dt} s must divide every reflex delay tau_d = {tau.tolist()} s into a whole number (>= 1) "
-            f"of steps (the default 3-muscle delays need dt in {{0.2, 0.1, 0.05}} ms; ECU's 28.3 ms needs 0.1 ms)")
+            f"dt = {dt} s is longer than the shortest reflex delay min tau_d = {tau.min()} s; "
+            f"dt must be <= every tau_d = {tau.tolist()} s")
     return n.astype(np.int32)
+
+
+def _delay_read(tau_d, dt, n_buffer):
+    """(n, φ) of the fractional delay read, in traced code: τ_d / dt = n + φ, n = floor (a delay
+    within 1e-9 of whole steps reads with φ = 0 exactly).  φ carries the derivative 1/dt w.r.t. τ_d.
+    Delays beyond (n_buffer + 1) dt are clipped to it (the traced case; concrete params are checked)."""
+    r = jnp.minimum(tau_d / dt, n_buffer + 1.0)
+    r_round = jnp.rint(r)
+    whole = jnp.abs(r - r_round) <= _WHOLE_STEP_TOL * jnp.maximum(r, 1.0)
+    n = lax.stop_gradient(jnp.where(whole, r_round, jnp.floor(r)))
+    phi = (r - lax.stop_gradient(r)) + lax.stop_gradient(jnp.where(whole, 0.0, r - n))
+    return jnp.maximum(n, 1.0).astype(jnp.int32), phi
 
 
 def _muscle_inputs(params, inputs: Inputs, t):
@@ -187,15 +213,19 @@ def simulate(params: Params, inputs: Inputs, *, duration: float, dt: float = DEF
         params: :class:`~wristjax.params.Params`.
         inputs: :class:`~wristjax.inputs.Inputs` from :func:`~wristjax.inputs.make_inputs`.
         duration: simulated time [s]; the number of steps is round(duration / dt).
-        dt: fixed step [s]; must divide every reflex delay τ_d.  Default 0.2 ms.
+        dt: fixed step [s], at most the shortest reflex delay τ_d (delays need not be whole
+            numbers of steps: the delay line is read at a fractional position).  Default 0.2 ms.
         variant: "full", "simplified", "no_muscle", or "reduced" (eqs. (13)-(14): the
             joint with M_c = k_c θ; needs ``reduced_stiffness`` = k_c [N·m/rad]).
         theta0: initial angle [rad]; ``None`` = release equilibrium of the t = 0 inputs.
         save_every: keep every n-th step (T = steps // save_every + 1 samples).
         max_frequency: static bound on FES pulse frequencies [Hz] (sizes the exact
             pulse integration).
-        n_buffer: static ring-buffer length (steps); default max τ_d / dt.  Needed
-            only when ``params`` is traced (e.g. under ``vmap`` over parameters).
+        n_buffer: static size of the reflex delay line: the longest delay in steps, rounded up,
+            ``delay_steps(params, dt).max()`` (the default; larger is fine, smaller an error).
+            Needed only when ``params`` is traced (e.g. under ``vmap`` over parameters); the
+            line then holds n_buffer + 2 step averages and reads traced delays up to
+            (n_buffer + 1)·dt exactly (longer ones are clipped to that).
         reduced_stiffness: k_c for ``variant="reduced"``.
 
     Returns:
@@ -213,11 +243,13 @@ def simulate(params: Params, inputs: Inputs, *, duration: float, dt: float = DEF
         nd = delay_steps(params, dt)
         n_buf = int(nd.max()) if n_buffer is None else int(n_buffer)
         if n_buf < nd.max():
-            raise ValueError(f"n_buffer = {n_buf} is shorter than the longest delay ({nd.max()} steps)")
+            raise ValueError(f"n_buffer = {n_buf} is shorter than the longest delay ({nd.max()} steps of dt = {dt} s)")
     elif n_buffer is None:
         raise ValueError("n_buffer must be given when params are traced (e.g. under vmap over parameters)")
     else:
         n_buf = int(n_buffer)
+        if n_buf < 1:
+            raise ValueError(f"n_buffer must be a positive number of steps, got {n_buffer!r}")
     n_pulses = int(math.ceil((dt + 0.01) * max_frequency)) + 1 if inputs.pulses is not None else 0
     return _simulate(params, inputs, theta0, n_save, save_every, float(dt), variant, n_buf, n_pulses)
 
@@ -227,15 +259,21 @@ def _simulate(params, inputs, theta0, n_save, save_every, dt, variant, n_buf, n_
     M = params.n_muscles
     st0, u_rf0, _, _ = initial_state(params, inputs, variant=variant, theta0=theta0)
     dtype = st0.theta.dtype
-    nd = jnp.rint(params.muscles.tau_d / dt).astype(jnp.int32)
-    buf0 = jnp.broadcast_to(u_rf0, (n_buf, M)).astype(dtype)
+    nd, phi = _delay_read(params.muscles.tau_d, dt, n_buf)
+    n_line = n_buf + 2  # slots k-n and k-n-1 are read before slot k is written: n + 1 <= n_buf + 2
+    buf0 = jnp.broadcast_to(u_rf0, (n_line, M)).astype(dtype)
     cols = jnp.arange(M)
     mp = params.muscles
+
+    def delayed(buf, k):
+        """Delayed reflex averaged over step k: (1 - φ) buf[k - n] + φ buf[k - n - 1]."""
+        return ((1.0 - phi) * buf[jnp.mod(k - nd, n_line), cols]
+                + phi * buf[jnp.mod(k - nd - 1, n_line), cols])
 
     def one_step(carry, k):
         st, buf, _, ext = carry
         t = k * dt
-        u_del = buf[jnp.mod(k - nd, n_buf), cols]
+        u_del = delayed(buf, k)
         if inputs.pulses is not None:
             e_as, active, pw, fr = _fes_spatial(params, inputs, t)
             ch_idx = np.asarray(mp.channels)
@@ -250,7 +288,7 @@ def _simulate(params, inputs, theta0, n_save, save_every, dt, variant, n_buf, n_
             e_at_new, phase_new, e_pulse = st.e_at, st.phase, jnp.zeros((M,), dtype)
         y = {n: getattr(st, n) for n in _CONT}
         y_new, u_avg = _rk4_step(params, inputs, variant, y, t, dt, e_pulse, u_del)
-        buf = buf.at[jnp.mod(k, n_buf)].set(u_avg)
+        buf = buf.at[jnp.mod(k, n_line)].set(u_avg)
         st_new = State(**y_new, e_at=e_at_new, phase=phase_new)
         ext = jnp.stack([jnp.minimum(ext[0], st_new.theta), jnp.maximum(ext[1], st_new.theta)])
         return (st_new, buf, e_pulse, ext), None
@@ -260,7 +298,7 @@ def _simulate(params, inputs, theta0, n_save, save_every, dt, variant, n_buf, n_
         carry, _ = lax.scan(one_step, carry, k0 + jnp.arange(save_every))
         st, buf, e_pulse, ext = carry
         k = k0 + save_every
-        u_del = buf[jnp.mod(k - nd, n_buf), cols]
+        u_del = delayed(buf, k)
         return carry, _observe(params, inputs, variant, st, k * dt, e_pulse, u_del, ext)
 
     e0 = jnp.zeros((M,), dtype)
