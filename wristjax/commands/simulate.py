@@ -39,7 +39,7 @@ def register(sub) -> None:
                    help="model variant; 'all' runs the three side by side (default: %(default)s)")
     p.add_argument("--duration", type=float, default=2.0, help="simulated time [s] (default: %(default)s)")
     p.add_argument("--dt", type=float, default=DEFAULT_DT,
-                   help="integration step [s]; must divide the reflex delays (default: %(default)s)")
+                   help="integration step [s]; at most the shortest reflex delay (default: %(default)s)")
     p.add_argument("--save-every", type=int, default=5, help="keep every n-th step (default: %(default)s)")
     p.add_argument("--u-h", type=float, default=0.0, help="descending drive u_h for every muscle, in [0, 1]")
     p.add_argument("--e-af", type=float, default=None,

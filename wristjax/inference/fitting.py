@@ -46,7 +46,7 @@ def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds
         bounds: ``name -> (lo, hi)`` natural bounds (logit reparameterisation).
         start: ``name -> value`` starting values (override params0 / drive0).
         variant: model variant, "full" (default) or "simplified".
-        dt: integration step [s] (must divide the reflex delays).
+        dt: integration step [s] (at most the shortest reflex delay; it must divide the sampling interval).
         method: "adam" (default), "lbfgs" or "lm" (Levenberg–Marquardt).
         n_steps: maximum optimiser steps (default 300 for adam, 100 for lbfgs, 50 for lm).
         learning_rate: Adam step size in the unconstrained coordinates (log units).

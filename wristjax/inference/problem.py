@@ -37,7 +37,7 @@ DRIVE_FIELDS: dict[str, tuple[str, str, float]] = {
     "drift": ("rad/s^2", "identity", 0.0),
 }
 NOT_FITTABLE = {"lmt_coef": "a polynomial (fit its effect through l_ts or F0 instead)",
-                 "tau_d": "the reflex delay must be a whole number of time steps"}
+                 "tau_d": "the fit sizes the reflex delay line from the starting delays (hold tau_d; simulate is differentiable in it)"}
 
 
 @dataclass(frozen=True)
