@@ -85,6 +85,18 @@ def test_static_limit_at_the_taut_spindle_kink(p3, curve):
     assert np.all(np.abs(z_lin / np.asarray(lin.k_static) - 1) > 1e-4)  # the averaged Jacobian's known miss
 
 
+def test_paired_describing_response_is_the_diagonal(p3, lin_simp):
+    """paired=True solves point i at frequency i only: the diagonal of the full (point x frequency) grid."""
+    f = jnp.array([4.0, 7.0, 11.0])
+    grid = L.describing_response(p3, lin_simp, f, variant="simplified", n_harmonics=4, n_iter=3)
+    pair = L.describing_response(p3, lin_simp, f, variant="simplified", n_harmonics=4, n_iter=3, paired=True)
+    i = np.arange(3)
+    np.testing.assert_allclose(np.asarray(pair["theta"]), np.asarray(grid["theta"])[i, i], rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(pair["omega"]), np.asarray(grid["omega"])[i, i], rtol=1e-12)
+    with pytest.raises(ValueError, match="paired=True"):
+        L.describing_response(p3, lin_simp, f[:2], variant="simplified", paired=True)
+
+
 def test_reduced_variant_is_the_spring_k_c(p3, coact):
     """The reduced model's impedance is J s² + b_p s + k_p' + k_c exactly (eqs. (13)-(14))."""
     kc = np.array([0.7, 1.1, 2.0])

@@ -352,7 +352,7 @@ def compare_with_simulation(params: Params, u_c0, frequencies, *, amplitude: flo
         d = impedance_at(params, ef, ee, fr, variant=v, k_c=kc if v == "reduced" else None)
         att_lin, ph_lin = d["attenuation"][idx, idx], d["phase"][idx, idx]
         lin = linearise(params, ef, ee, variant=v, k_c=kc if v == "reduced" else None)
-        hb = np.asarray(describing_response(params, lin, fr, variant=v)["theta"])[idx, idx]
+        hb = np.asarray(describing_response(params, lin, fr, variant=v, paired=True)["theta"])
         href = np.asarray(_reference_response(params, jnp.asarray(fr, dtp)))
         out[f"{v}_att_hb"] = np.abs(hb / href)
         out[f"{v}_phase_hb"] = np.angle(hb)

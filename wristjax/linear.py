@@ -493,8 +493,12 @@ def _hb_one(params, lin, e_a, u_h, f, core, n_harm, n_iter):
     s = 1j * w * k
     Hk = jax.vmap(lambda z: jnp.linalg.inv(characteristic_matrix(lin, z)))(s[1:])  # (K, n, n)
     # k = 0: neutral modes (e.g. a slack passive spindle's intrafusal length) leave the mean of an
-    # unobservable state undetermined; the minimum-norm mean is taken
-    H0 = jnp.linalg.pinv(characteristic_matrix(lin, s[0]), rtol=1e-9)
+    # unobservable state undetermined; the minimum-norm mean is taken.  The barrier orders the SVD
+    # after the LU of Hk: two batched LAPACK calls running at once each wait for the XLA CPU
+    # intra-op pool that the other holds (jaxlib 0.10.2's ParallelBatchMap; seen as a deadlock of
+    # a 20-point table on the 2-core machine, both pool threads blocked in zgesdd/zgetrf).
+    Hk, D0 = jax.lax.optimization_barrier((Hk, characteristic_matrix(lin, s[0])))
+    H0 = jnp.linalg.pinv(D0, rtol=1e-9)
     Hk = jnp.concatenate([H0[None], Hk], axis=0)
     Ek = jnp.exp(-s[:, None] * lin.tau[None, :])  # (K+1, M)
     U = jnp.zeros((K + 1,), Hk.dtype).at[1].set(-1j)  # sin(wt) = Re(-j e^{jwt})
@@ -561,7 +565,7 @@ def _hb_one(params, lin, e_a, u_h, f, core, n_harm, n_iter):
 
 
 def describing_response(params: Params, lin: LinearSystem, frequencies, *, variant: str = "full", u_h=None,
-                        n_harmonics: int = 8, n_iter: int = 6) -> dict:
+                        n_harmonics: int = 8, n_iter: int = 6, paired: bool = False) -> dict:
     """Small-signal fundamental response M_e -> θ, ω including the kinks (harmonic balance).
 
     At rest the model sits on kinks (module docstring), so its small-signal response is
@@ -580,34 +584,46 @@ def describing_response(params: Params, lin: LinearSystem, frequencies, *, varia
         params: unbatched :class:`~wristjax.params.Params`; lin: from :func:`linearise`
             (batch ``B``) with the same ``variant`` and ``u_h``; frequencies: (F,) [Hz] (> 0).
         n_harmonics, n_iter: static ints (harmonics, Newton steps).
+        paired: if True, ``frequencies`` has the batch's shape ``B`` and point i is solved at
+            frequency i only (``B`` results instead of ``B + (F,)``; what a table of random
+            (co-activation, frequency) points needs).
 
     Returns:
-        dict with ``theta``, ``omega`` (complex ``B + (F,)``, as in :func:`frequency_response`)
-        and ``change`` (``B + (F,)``: relative size of the last Newton step; converged when small).
+        dict with ``theta``, ``omega`` (complex ``B + (F,)``, as in :func:`frequency_response`;
+        ``B`` when ``paired``) and ``change`` (same shape: relative size of the last Newton step;
+        converged when small).
     """
     check_variant(variant, LINEAR_VARIANTS)
     if not isinstance(frequencies, jax.core.Tracer):
         fc = np.asarray(frequencies, float).ravel()
         if fc.size == 0 or np.any(~np.isfinite(fc)) or np.any(fc <= 0):
             raise ValueError("frequencies must be a non-empty array of finite values > 0 Hz")
+    batch = lin.theta.shape
+    if paired and tuple(jnp.shape(frequencies)) != tuple(batch):
+        raise ValueError(f"paired=True: frequencies must have the linearisation's batch shape {batch}, "
+                         f"got {tuple(jnp.shape(frequencies))}")
     f = jnp.ravel(jnp.asarray(frequencies))
     if variant == "reduced":  # smooth: the linearisation is exact
         H = frequency_response(lin, f)
-        return dict(theta=H["theta"], omega=H["omega"], change=jnp.zeros(H["theta"].shape))
+        th, om = H["theta"], H["omega"]
+        if paired:
+            th, om = (x.reshape(-1, f.size)[jnp.arange(f.size), jnp.arange(f.size)].reshape(batch) for x in (th, om))
+        return dict(theta=th, omega=om, change=jnp.zeros(th.shape))
     dt = _dtype(params)
     M = params.n_muscles
     uh = jnp.broadcast_to(jnp.asarray(0.0 if u_h is None else u_h, dt), (M,))
-    batch = lin.theta.shape
     flat = jax.tree.map(lambda v: v.reshape((-1,) + v.shape[len(batch):]), lin)
-    th, om, ch = _hb_flat(params, flat, uh, f.astype(dt), variant, int(n_harmonics), int(n_iter))
-    shp = batch + f.shape
+    th, om, ch = _hb_flat(params, flat, uh, f.astype(dt), variant, int(n_harmonics), int(n_iter), bool(paired))
+    shp = batch if paired else batch + f.shape
     return dict(theta=th.reshape(shp), omega=om.reshape(shp), change=ch.reshape(shp))
 
 
-@partial(jax.jit, static_argnums=(4, 5, 6))
-def _hb_flat(params, flat, u_h, f, variant, n_harm, n_iter):
-    def point(L):
+@partial(jax.jit, static_argnums=(4, 5, 6, 7))
+def _hb_flat(params, flat, u_h, f, variant, n_harm, n_iter, paired):
+    def at(L, ff):
         e_a = channel_to_muscles(params, jnp.stack([L.e_af, L.e_ae]))
-        return jax.vmap(lambda ff: _hb_one(params, L, e_a, u_h, ff, variant, n_harm, n_iter))(f)
+        return _hb_one(params, L, e_a, u_h, ff, variant, n_harm, n_iter)
 
-    return jax.vmap(point)(flat)
+    if paired:
+        return jax.vmap(at)(flat, f)
+    return jax.vmap(lambda L: jax.vmap(lambda ff: at(L, ff))(f))(flat)
