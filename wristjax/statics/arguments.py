@@ -82,6 +82,10 @@ class StaticOptions:
         fd_step: [rad]; n_scan: scan cells per side; n_polish: Newton steps.
         tol: |net moment| [N·m] below which a root counts as converged; None = the dtype default
             (:func:`wristjax.statics.release.default_tol`).
+        map_method: how the maps find each point's root: "tables" (per-muscle moment tables with
+            exact slopes, a Hermite root, one exact Newton step) or "scan" (the reference path:
+            the scan's bracket polished by ``n_polish`` Newton steps per point).
+        table_refine: sub-cells per scan cell of the tables of "tables" (static int >= 1).
     """
 
     variant: str = "full"
@@ -90,10 +94,12 @@ class StaticOptions:
     n_scan: int = 24
     n_polish: int = 3
     tol: float | None = None
+    map_method: str = "tables"
+    table_refine: int = 2
 
 
 def static_options(variant="full", stiffness_method="implicit", fd_step=1e-4, n_scan=24, n_polish=3,
-                   tol=None) -> StaticOptions:
+                   tol=None, map_method="tables", table_refine=2) -> StaticOptions:
     """Validated :class:`StaticOptions` (ValueError naming the argument)."""
     check_variant(variant, VARIANTS)
     if stiffness_method not in ("implicit", "fd"):
@@ -106,5 +112,9 @@ def static_options(variant="full", stiffness_method="implicit", fd_step=1e-4, n_
         raise ValueError(f"n_polish must be an int >= 0, got {n_polish!r}")
     if tol is not None and not (isinstance(tol, (int, float)) and tol > 0):
         raise ValueError(f"tol must be a positive moment in N·m (or None for the dtype default), got {tol!r}")
+    if map_method not in ("tables", "scan"):
+        raise ValueError(f"method must be 'tables' or 'scan' (how the map finds its roots), got {map_method!r}")
+    if not (isinstance(table_refine, int) and table_refine >= 1):
+        raise ValueError(f"table_refine must be an int >= 1, got {table_refine!r}")
     return StaticOptions(variant, stiffness_method, float(fd_step), int(n_scan), int(n_polish),
-                         None if tol is None else float(tol))
+                         None if tol is None else float(tol), map_method, int(table_refine))

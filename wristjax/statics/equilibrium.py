@@ -25,6 +25,7 @@ from jax.sharding import PartitionSpec as P
 from ..model import channel_to_muscles
 from ..physics.joint import gravity_moment, passive_moment
 from ..physics.muscle import steady_state
+from ..solvers import implicit_root
 from .arguments import (
     StaticOptions,
     check_excitation,
@@ -43,10 +44,14 @@ from .release import (
     STATUS_NAMES,
     default_tol,
     limit_status,
+    hermite,
+    refine_grid,
+    polish_step,
     release_solve,
+    release_table_root,
     scan_grid,
 )
-from .stiffness import point_stiffness
+from .stiffness import point_stiffness, settled_slope
 
 __all__ = [
     "Equilibrium",
@@ -64,6 +69,7 @@ __all__ = [
     "default_tol",
 ]
 
+_REDO_DIV = 32  # the map redoes up to N // _REDO_DIV + 8 points by the reference polish (see map_rows)
 _PER_MUSCLE = ("l_m", "l_if", "a", "eps_if", "u_rf", "eps_t", "F", "moment", "r")
 
 
@@ -150,6 +156,13 @@ def equilibrium_row(params, e_a, u_h, M_e, grid, mg, opts: StaticOptions, lif_gr
     theta = sol["theta"]
     k = point_stiffness(params, theta, e_a, u_h, M_e, opts.variant, opts.stiffness_method, opts.fd_step,
                         sol["guess"])
+    return finish_rows(params, theta, sol["at_limit"], sol["flex"], sol["multiple"], k, opts)
+
+
+def finish_rows(params, theta, at_limit, flex, multiple, k, opts: StaticOptions) -> dict:
+    """Equilibrium row(s) from a solved angle ``theta`` (scalar or (N,)), the release flags and the
+    :func:`~wristjax.statics.stiffness.point_stiffness` dict ``k`` at ``theta``: residual, status,
+    stability and the per-muscle fields (the one place the status of a static equilibrium is set)."""
     ss = k["ss"]
     # |net moment| plus the moment equivalent of every muscle's own force-balance error, so that a
     # muscle solve that did not converge cannot hide behind a small net moment
@@ -158,9 +171,9 @@ def equilibrium_row(params, e_a, u_h, M_e, grid, mg, opts: StaticOptions, lif_gr
     finite = jnp.isfinite(theta) & jnp.isfinite(residual) & jnp.isfinite(k["k_total"])
     stable = k["k_total"] > 0.0
     tol = default_tol(dtype_of(params)) if opts.tol is None else opts.tol
-    status = limit_status(sol["at_limit"], sol["flex"], (residual <= tol) & stable, finite)
+    status = limit_status(at_limit, flex, (residual <= tol) & stable, finite)
     row = dict(theta=theta, residual=residual, converged=status == CONVERGED, status=status, stable=stable,
-               multiple=sol["multiple"])
+               multiple=multiple)
     row.update({n: k[n] for n in ("M_mtf", "M_mte", "k_mtf", "k_mte", "k_c", "k_total", "k_naive")})
     row.update({n: ss[n] for n in _PER_MUSCLE})
     return row
@@ -234,25 +247,132 @@ def solve_equilibrium(params, e_af, e_ae, *, u_h=None, M_e=0.0, variant: str = "
 # ---------------------------------------------------------------------------------------
 # the map over the co-activation grid (separable scan)
 # ---------------------------------------------------------------------------------------
-def _muscle_tables(params, levels, grid, u_h, variant):
+def _muscle_tables(params, levels, grid, u_h, variant, slopes=False):
     """Per-muscle settled moments and intrafusal lengths on (levels × grid): two (M, L, G) arrays.
 
     The net moment is separable: muscle i only sees its own channel's excitation, so the
     scan of the whole n×n grid needs M·n·G steady states instead of n²·M·G.  The lengths
-    warm-start each point's polish.
+    warm-start each point's polish.  With ``slopes``, also their exact θ-derivatives (one jvp:
+    the implicit-function rule of the muscle solve, :func:`wristjax.solvers.implicit_tangent`):
+    four arrays (moment, x_warm, dmoment/dθ [N·m/rad], dx_warm/dθ [1/rad]).
     """
     def one_muscle(mp, uh):
         def at(e, th):
             ss = steady_state(th, e, uh, mp, variant)
             return ss["moment"], ss["x_warm"]
 
-        return jax.vmap(lambda e: jax.vmap(lambda th: at(e, th))(grid))(levels)
+        def at_slope(e, th):
+            (mo, xw), (dmo, dxw) = jax.jvp(lambda t: at(e, t), (th,), (jnp.ones_like(th),))
+            return mo, xw, dmo, dxw
+
+        f = at_slope if slopes else at
+        return jax.vmap(lambda e: jax.vmap(lambda th: f(e, th))(grid))(levels)
 
     return jax.vmap(one_muscle)(params.muscles, u_h)
 
 
 def map_rows(params, ef_idx, ee_idx, levels, u_h, M_e, opts):
-    """Equilibrium rows for the points (levels[ef_idx], levels[ee_idx])."""
+    """Equilibrium rows for the points (levels[ef_idx], levels[ee_idx]) (flat (N,) index arrays).
+
+    ``opts.map_method`` "tables" (default): per-muscle tables of the settled moment and its exact
+    θ-slope over (levels × the scan grid refined ``opts.table_refine`` times), summed per channel
+    (the muscles of a channel share its excitation); each point's release root on the cubic
+    Hermite interpolant of its table (:func:`release_table_root`: the scan's bracket and flags
+    exactly), one exact Newton step with the muscles solved at the table root, and the stiffness
+    row at the result (:func:`~wristjax.statics.stiffness.point_stiffness`), every point
+    evaluation batched muscle-outer.  A point whose Newton step was not accepted, or whose next
+    Newton correction at θ* exceeds 1000 eps rad (a kink of the net moment, e.g. a spindle
+    threshold, between the table root and θ*), is redone by the reference path below, up to
+    N // 16 + 8 such points; beyond that the rest keep the fast result with status FAILED if
+    they would otherwise count as converged (flagged, never silently inaccurate).
+    "scan": the reference path, the scan's bracket polished by ``opts.n_polish`` Newton steps per
+    point (:func:`~wristjax.statics.release.release_solve`).
+    """
+    if opts.map_method == "scan":
+        return _map_rows_scan(params, ef_idx, ee_idx, levels, u_h, M_e, opts)
+    cst = lax.stop_gradient
+    m = opts.table_refine
+    jp = params.joint
+    dt = dtype_of(params)
+    fine = refine_grid(scan_grid(params, opts.n_scan), m)
+    T, W, dT, dW = lax.optimization_barrier(cst(_muscle_tables(params, levels, fine, u_h, opts.variant, slopes=True)))
+    base, dbase = jax.jvp(lambda th: -passive_moment(th, 0.0, jp) + gravity_moment(th, jp), (fine,),
+                          (jnp.ones_like(fine),))
+    ch = np.asarray(params.muscles.channels)
+    onehot = jnp.asarray(np.stack([ch == 0, ch == 1]).astype(np.dtype(dt)))  # (2, M)
+    Tc, dTc = (jnp.einsum("cm,mlg->clg", onehot, X, precision=lax.Precision.HIGHEST) for X in (T, dT))
+    Tc, dTc = lax.optimization_barrier((Tc, dTc))
+    rm = jnp.arange(len(ch))
+    limits = (jp.theta_min, jp.theta_max)
+
+    def table_row(i, k):
+        idx = jnp.where(jnp.asarray(ch == 0), i, k)  # (M,) level index of each muscle
+        mf = cst(Tc[0, i] + Tc[1, k] + base + M_e)
+        dmf = cst(dTc[0, i] + dTc[1, k] + dbase)
+        return mf, dmf, idx
+
+    def root(i, k):
+        mf, dmf, idx = table_row(i, k)
+        sol = release_table_root(fine, mf, dmf, opts.n_scan, m, limits)
+        ia, ib = sol["ia"], sol["ib"]
+        guess, _ = hermite(sol["x"], fine[ia], fine[ib], W[rm, idx, ia], W[rm, idx, ib], dW[rm, idx, ia],
+                           dW[rm, idx, ib])
+        return dict(sol, e_a=levels[idx], guess=guess)
+
+    sol = jax.vmap(root)(ef_idx, ee_idx)
+    e_a, x_h, at_limit, lim = sol["e_a"], sol["x"], sol["at_limit"], sol["lim"]
+    # one exact Newton step on the net moment (muscles solved at the table root)
+    ss, dss, net, dnet = settled_slope(cst(params), x_h, e_a, cst(u_h), cst(M_e), opts.variant, sol["guess"])
+    xn = x_h - net / jnp.where(dnet != 0.0, dnet, -1.0)
+    ok = ((dnet < 0.0) & (xn >= sol["lo"]) & (xn <= sol["hi"]) & jnp.isfinite(xn)) | (net == 0.0)
+    x1 = jnp.where(at_limit, lim, jnp.where(net != 0.0, xn, x_h))
+    guess = cst(ss["x_warm"] + dss["x_warm"] * (x1 - x_h)[:, None])
+    f = NET_MOMENT[opts.variant]
+    theta = jax.vmap(lambda x, e: implicit_root(f, x, (params, e, u_h, M_e)))(cst(x1), e_a)
+    theta = jnp.where(at_limit, cst(lim), theta)
+    k = point_stiffness(params, theta, e_a, u_h, M_e, opts.variant, opts.stiffness_method, opts.fd_step, guess)
+    rows = finish_rows(params, theta, at_limit, sol["flex"], sol["multiple"], k, opts)
+    # the points the one Newton step cannot vouch for: redone by the reference path
+    k2 = cst(k["net"] / jnp.where(k["k_total"] != 0.0, k["k_total"], 1.0))  # next Newton correction [rad]
+    xtol = 1e3 * float(np.finfo(np.dtype(dt)).eps)
+    bad = ~at_limit & ~(ok & (jnp.abs(k2) <= xtol))
+    N = ef_idx.shape[0]
+    K = min(N, N // _REDO_DIV + 8)
+    (sel,) = jnp.nonzero(bad, size=K, fill_value=N)
+    fix = _polish_rows(params, {n: v[jnp.minimum(sel, N - 1)] for n, v in
+                                dict(x=x1, lo=sol["lo"], hi=sol["hi"], e_a=e_a, guess=guess, lim=lim,
+                                     at_limit=at_limit, flex=sol["flex"], multiple=sol["multiple"]).items()},
+                       u_h, M_e, opts)
+    rows = {n: v.at[sel].set(fix[n], mode="drop") for n, v in rows.items()}
+    # beyond the buffer: flagged, never silently inaccurate
+    done = jnp.zeros((N,), bool).at[sel].set(True, mode="drop")
+    unfixed = bad & ~done
+    status = jnp.where(unfixed & (rows["status"] == CONVERGED), FAILED, rows["status"]).astype(jnp.int32)
+    return dict(rows, status=status, converged=status == CONVERGED)
+
+
+def _polish_rows(params, pts, u_h, M_e, opts):
+    """Rows of a batch of points from a start ``x`` in the release cell [lo, hi]: ``opts.n_polish``
+    safeguarded Newton steps (:func:`~wristjax.statics.release.polish_step`, as the reference
+    :func:`~wristjax.statics.release.release_solve`), then the stiffness row at θ*; batched."""
+    cst = lax.stop_gradient
+    cargs = (cst(params), pts["e_a"], cst(u_h), cst(M_e))
+    x, lo, hi, guess = pts["x"], pts["lo"], pts["hi"], pts["guess"]
+    if opts.n_polish > 0:
+        x, lo, hi, guess = lax.fori_loop(0, opts.n_polish, lambda _, st: polish_step(*cargs, opts.variant, *st),
+                                         (x, lo, hi, guess))
+    f = NET_MOMENT[opts.variant]
+    at_limit, lim = pts["at_limit"], pts["lim"]
+    theta = jax.vmap(lambda x, e: implicit_root(f, x, (params, e, u_h, M_e)))(cst(jnp.where(at_limit, lim, x)),
+                                                                              pts["e_a"])
+    theta = jnp.where(at_limit, cst(lim), theta)
+    k = point_stiffness(params, theta, pts["e_a"], u_h, M_e, opts.variant, opts.stiffness_method, opts.fd_step,
+                        cst(guess))
+    return finish_rows(params, theta, at_limit, pts["flex"], pts["multiple"], k, opts)
+
+
+def _map_rows_scan(params, ef_idx, ee_idx, levels, u_h, M_e, opts):
+    """The reference map path: scan tables, then :func:`equilibrium_row` per point."""
     grid = scan_grid(params, opts.n_scan)
     jp = params.joint
     T, T_lif = lax.stop_gradient(_muscle_tables(params, levels, grid, u_h, opts.variant))  # (M, L, G) each
@@ -280,18 +400,24 @@ def _equilibrium_map(params, n, u_h, M_e, opts):
 
 def equilibrium_map(params, n: int = 101, *, u_h=None, M_e=0.0, variant: str = "full",
                     stiffness_method: str = "implicit", fd_step: float = 1e-4, n_scan: int = 24,
-                    n_polish: int = 3, tol: float | None = None) -> Equilibrium:
+                    n_polish: int = 3, tol: float | None = None, method: str = "tables",
+                    table_refine: int = 2) -> Equilibrium:
     """Equilibria and stiffnesses on the n×n co-activation grid e_af, e_ae ∈ [0, 1] (paper Figs. 6-7).
 
     Same answers as :func:`solve_equilibrium` on the grid points (``e_af`` along axis 0,
-    ``e_ae`` along axis 1, both ``linspace(0, 1, n)``), in one compiled call.  The release
-    scan uses the separability of the net moment (each muscle sees one channel), so it costs
-    M·n steady-state curves instead of n²; every point is then polished and evaluated
-    exactly at its own θ*.
+    ``e_ae`` along axis 1, both ``linspace(0, 1, n)``), in one compiled call.  The static problem
+    is separable (each muscle sees θ and its own channel only), so with ``method="tables"`` the
+    map tabulates every muscle's settled moment and its exact θ-slope over (n levels × the scan
+    grid refined ``table_refine`` times): M·n·(48 table_refine + 1) steady states in all; each
+    point's release root is read off the cubic Hermite interpolant of its table (the scan's
+    bracket, so the same root and status as the scan) and polished by one exact Newton step,
+    then its stiffness row is evaluated exactly at θ* (:func:`map_rows`).  ``method="scan"``
+    is the reference path (the scan's bracket, ``n_polish`` Newton steps per point).
 
     Args:
         params: unbatched :class:`~wristjax.params.Params` (vmap for parameter batches).
         n: grid points per axis (static, >= 2; default 101).
+        method: "tables" (default) or "scan" (see above); table_refine: sub-cells per scan cell.
         Other arguments as in :func:`solve_equilibrium`.
 
     Returns:
@@ -299,7 +425,7 @@ def equilibrium_map(params, n: int = 101, *, u_h=None, M_e=0.0, variant: str = "
     """
     check_params(params)
     n = check_grid_size(n, "grid points per axis")
-    opts = static_options(variant, stiffness_method, fd_step, n_scan, n_polish, tol)
+    opts = static_options(variant, stiffness_method, fd_step, n_scan, n_polish, tol, method, table_refine)
     dt = dtype_of(params)
     return _equilibrium_map(params, int(n), u_h_vector(params, u_h), jnp.asarray(M_e, dt), opts)
 
@@ -316,7 +442,8 @@ def device_mesh(devices=None, axis: str = "points"):
 
 def sharded_equilibrium_map(params, n: int = 101, *, mesh=None, u_h=None, M_e=0.0, variant: str = "full",
                             stiffness_method: str = "implicit", fd_step: float = 1e-4, n_scan: int = 24,
-                            n_polish: int = 3, tol: float | None = None) -> Equilibrium:
+                            n_polish: int = 3, tol: float | None = None, method: str = "tables",
+                    table_refine: int = 2) -> Equilibrium:
     """:func:`equilibrium_map` with the n² grid points split over the devices of ``mesh``.
 
     The points are padded to a multiple of the device count and processed by
@@ -326,7 +453,7 @@ def sharded_equilibrium_map(params, n: int = 101, *, mesh=None, u_h=None, M_e=0.
     """
     check_params(params)
     n = check_grid_size(n, "grid points per axis")
-    opts = static_options(variant, stiffness_method, fd_step, n_scan, n_polish, tol)
+    opts = static_options(variant, stiffness_method, fd_step, n_scan, n_polish, tol, method, table_refine)
     mesh = device_mesh() if mesh is None else mesh
     dt = dtype_of(params)
     return _sharded_map(params, int(n), u_h_vector(params, u_h), jnp.asarray(M_e, dt), opts, mesh)

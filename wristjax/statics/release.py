@@ -32,7 +32,8 @@ from .arguments import dtype_of
 from .stiffness import settled_slope
 
 __all__ = ["CONVERGED", "AT_FLEXION_LIMIT", "AT_EXTENSION_LIMIT", "FAILED", "STATUS_NAMES", "NET_MOMENT",
-           "default_tol", "scan_grid", "release_bracket", "release_solve", "limit_status", "release_equilibrium"]
+           "default_tol", "scan_grid", "refine_grid", "hermite", "release_bracket", "release_solve",
+           "release_table_root", "polish_step", "limit_status", "release_equilibrium"]
 
 CONVERGED, AT_FLEXION_LIMIT, AT_EXTENSION_LIMIT, FAILED = 0, 1, 2, 3
 STATUS_NAMES = {CONVERGED: "converged", AT_FLEXION_LIMIT: "no equilibrium in range (rests at flexion limit)",
@@ -95,8 +96,11 @@ def release_bracket(mg, grid, n_scan: int):
     return flex, jnp.any(crossed), jnp.argmax(crossed), side, gside
 
 
-def _polish_step(params, e_a, u_h, M_e, variant, x, lo, hi, guess):
-    """One safeguarded Newton step on the net moment (a step leaving [lo, hi] bisects instead)."""
+def polish_step(params, e_a, u_h, M_e, variant, x, lo, hi, guess):
+    """One safeguarded Newton step on the net moment (a step leaving [lo, hi] bisects instead).
+
+    Scalar, or batched: ``x``, ``lo``, ``hi`` (N,), ``e_a``, ``guess`` (N, M)
+    (:func:`~wristjax.statics.stiffness.settled_slope`)."""
     ss, _, fx, dfx = settled_slope(params, x, e_a, u_h, M_e, variant, guess)
     lo = jnp.where(fx >= 0.0, x, lo)
     hi = jnp.where(fx <= 0.0, x, hi)
@@ -154,13 +158,95 @@ def release_solve(params, e_a, u_h, M_e, grid, mg, variant, n_scan, n_iter, lif_
         guess = cst(jnp.where(at_limit, side_lif[:, -1], side_lif[:, j] + w * (side_lif[:, j + 1] - side_lif[:, j])))
     cargs = tuple(cst(v) for v in (params, e_a, u_h, M_e))
     if n_iter > 0:
-        x, lo, hi, guess = _polish_step(*cargs, variant, x, lo, hi, guess)
-        x, lo, hi, guess = lax.fori_loop(1, n_iter, lambda _, st: _polish_step(*cargs, variant, *st),
+        x, lo, hi, guess = polish_step(*cargs, variant, x, lo, hi, guess)
+        x, lo, hi, guess = lax.fori_loop(1, n_iter, lambda _, st: polish_step(*cargs, variant, *st),
                                          (x, lo, hi, guess))
     x = jnp.where(at_limit, lim, x)
     theta = implicit_root(NET_MOMENT[variant], x, args)
     theta = jnp.where(at_limit, cst(lim), theta)
     return dict(out, theta=theta, guess=None if guess is None else cst(guess))
+
+
+def refine_grid(grid, m: int):
+    """The scan ``grid`` with each cell split into ``m`` equal sub-cells: (m (G - 1) + 1,) angles [rad].
+
+    Node ``m k`` is ``grid[k]`` bit for bit, so the scan's signs (and the release bracket) read off
+    a table on this grid are those of the scan itself."""
+    if m == 1:
+        return grid
+    s = jnp.arange(m, dtype=grid.dtype) / m
+    inner = (grid[:-1, None] + s[None, :] * (grid[1:] - grid[:-1])[:, None]).reshape(-1)
+    return jnp.concatenate([inner, grid[-1:]])
+
+
+def hermite(x, xa, xb, fa, fb, da, db):
+    """Cubic Hermite interpolant at ``x`` of values fa, fb and θ-slopes da, db at nodes xa, xb: (value, slope)."""
+    h = xb - xa
+    t = (x - xa) / jnp.where(h != 0.0, h, 1.0)
+    t2, t3 = t * t, t * t * t
+    f = (2 * t3 - 3 * t2 + 1) * fa + (t3 - 2 * t2 + t) * h * da + (-2 * t3 + 3 * t2) * fb + (t3 - t2) * h * db
+    df = ((6 * t2 - 6 * t) * fa + (3 * t2 - 4 * t + 1) * h * da + (-6 * t2 + 6 * t) * fb
+          + (3 * t2 - 2 * t) * h * db) / jnp.where(h != 0.0, h, 1.0)
+    return f, df
+
+
+def release_table_root(fine, mf, dmf, n_scan: int, m: int, limits, n_iter: int = 12):
+    """The release bracket and a table-level root from a net-moment table on :func:`refine_grid`.
+
+    Args:
+        fine: (2 n_scan m + 1,) angles [rad] (:func:`refine_grid` of :func:`scan_grid`); mf, dmf:
+            the net moment [N·m] there and its exact θ-slope [N·m/rad]; n_scan, m, n_iter: static ints;
+            limits: (θ_min, θ_max) [rad].
+
+    The scan (every m-th node) gives the release bracket exactly as :func:`release_bracket`
+    (same cell, same flags); inside that cell the first sub-cell whose far end pushes back is
+    taken and the cubic Hermite interpolant of the table is solved there by safeguarded Newton
+    (``n_iter`` steps on the cubic; no muscle solve).
+
+    Returns:
+        dict: ``x`` [rad] (the table root; the limit when ``at_limit``), ``lo``, ``hi`` (the scan
+        cell, increasing), ``at_limit``, ``flex``, ``multiple`` (as :func:`release_solve`), ``lim``,
+        ``ia``, ``ib`` (indices into ``fine`` of the sub-cell's ends; the limit node twice when
+        ``at_limit``), for interpolating other tables at ``x`` (:func:`hermite`).
+    """
+    mg = mf[::m]
+    flex, any_cross, j, side, gside = release_bracket(mg, fine[::m], n_scan)
+    c = n_scan * m
+    sgn = jnp.where(flex, 1.0, -1.0)
+    step = jnp.where(flex, 1, -1)
+    sub = mf[c + step * (j * m + jnp.arange(1, m + 1))]  # far ends of the sub-cells of cell j
+    q = jnp.argmax(sgn * sub < 0.0)  # first sub-cell of cell j whose far end pushes back
+    ia = c + step * (j * m + q)
+    ib = ia + step
+    xa, xb, fa, fb, da, db = fine[ia], fine[ib], mf[ia], mf[ib], dmf[ia], dmf[ib]
+    # safeguarded Newton on the cubic in t in [0, 1]; g(t) = sgn p(t): g(0) >= 0 > g(1)
+    h = xb - xa
+
+    def g(t):
+        f, df = hermite(xa + t * h, xa, xb, fa, fb, da, db)
+        return sgn * f, sgn * df * h
+
+    t0 = jnp.clip(fa / jnp.where(fa != fb, fa - fb, 1.0), 0.0, 1.0)
+
+    def body(_, st):
+        t, lo, hi = st
+        gt, dg = g(t)
+        lo = jnp.where(gt >= 0.0, t, lo)
+        hi = jnp.where(gt <= 0.0, t, hi)
+        tn = t - gt / jnp.where(dg != 0.0, dg, -1.0)
+        ok = (dg < 0.0) & (tn >= lo) & (tn <= hi) & jnp.isfinite(tn)
+        tn = jnp.where(ok, tn, 0.5 * (lo + hi))
+        return jnp.where(gt == 0.0, t, tn), lo, hi
+
+    w, _, _ = lax.fori_loop(0, n_iter, body, (t0, jnp.zeros_like(t0), jnp.ones_like(t0)))
+    lim = jnp.where(flex, limits[1], limits[0])
+    at_limit = ~any_cross
+    n_stable = jnp.sum((mg[:-1] > 0.0) & (mg[1:] <= 0.0))
+    a_, b_ = gside[j], gside[j + 1]
+    end = jnp.where(flex, fine.shape[0] - 1, 0)
+    return dict(x=jnp.where(at_limit, lim, xa + w * h), lo=jnp.where(at_limit, lim, jnp.minimum(a_, b_)),
+                hi=jnp.where(at_limit, lim, jnp.maximum(a_, b_)), at_limit=at_limit, flex=flex,
+                multiple=n_stable > 1, lim=lim, ia=jnp.where(at_limit, end, ia), ib=jnp.where(at_limit, end, ib))
 
 
 def limit_status(at_limit, flex, converged, finite):

@@ -19,9 +19,10 @@ import numpy as np
 from ..model import VARIANTS, channel_to_muscles, check_variant, muscle_steady_states
 from ..physics.geometry import moment_arm_slope
 from ..physics.joint import gravity_moment, passive_moment
+from ..physics.muscle import steady_state
 from .arguments import check_excitation, check_params, dtype_of, u_h_vector
 
-__all__ = ["net_terms", "settled_slope", "moment_slopes", "point_stiffness", "stiffness"]
+__all__ = ["net_terms", "settled_muscles", "settled_slope", "moment_slopes", "point_stiffness", "stiffness"]
 
 
 def net_terms(params, theta, ss, M_e):
@@ -30,17 +31,36 @@ def net_terms(params, theta, ss, M_e):
     return jnp.sum(ss["moment"], -1) - passive_moment(theta, 0.0, jp) + gravity_moment(theta, jp) + M_e
 
 
+def settled_muscles(params, theta, e_a, u_h, variant, guess=None):
+    """Steady states of every muscle at θ: :func:`wristjax.model.muscle_steady_states` for a scalar θ;
+    for a batch θ (N,) with ``e_a`` (N, M) and ``guess`` (N, M) or None, the same steady states laid
+    out muscle-outer (one vmap over the muscles around one over the points: the points are the
+    vectorised minor axis, 2-3× faster on a CPU than points-outer), returned as dict of (N, M)."""
+    if jnp.ndim(theta) == 0:
+        return muscle_steady_states(params, theta, e_a, u_h, variant, guess)
+
+    def one_muscle(e, u, mp, g):
+        if g is None:
+            return jax.vmap(lambda t, ee: steady_state(t, ee, u, mp, variant))(theta, e)
+        return jax.vmap(lambda t, ee, gg: steady_state(t, ee, u, mp, variant, gg))(theta, e, g)
+
+    out = jax.vmap(one_muscle, in_axes=(1, 0, 0, None if guess is None else 1))(e_a, u_h, params.muscles, guess)
+    return {k: jnp.moveaxis(v, 0, -1) for k, v in out.items()}
+
+
 def settled_slope(params, theta, e_a, u_h, M_e, variant, guess=None):
     """Steady states at θ and their total θ-derivatives (one jvp), plus net moment and its slope.
 
-    ``guess``: optional (M,) warm start for the muscles' solves (their ``x_warm`` at a nearby θ).
+    ``theta`` scalar with ``e_a`` (M,), or a batch: ``theta`` (N,), ``e_a`` (N, M) (each point's
+    derivative along its own θ; see :func:`settled_muscles`).  ``guess``: optional (M,) (or (N, M))
+    warm start for the muscles' solves (their ``x_warm`` at a nearby θ).
 
     Returns:
-        (ss dict of (M,), dss (their d/dθ), net [N·m], dnet [N·m/rad]).
+        (ss dict of (M,) or (N, M), dss (their d/dθ), net [N·m], dnet [N·m/rad]).
     """
 
     def fn(th):
-        ss = muscle_steady_states(params, th, e_a, u_h, variant, guess)
+        ss = settled_muscles(params, th, e_a, u_h, variant, guess)
         return ss, net_terms(params, th, ss, M_e)
 
     (ss, net), (dss, dnet) = jax.jvp(fn, (theta,), (jnp.ones_like(theta),))
@@ -52,15 +72,17 @@ def moment_slopes(params, theta, e_a, u_h, M_e, variant, method, fd_step, dss, d
     method "implicit", or the paper's central difference of the re-settled muscles for "fd"."""
     if method != "fd":
         return dss["moment"], dss["F"], dnet
-    ssp = muscle_steady_states(params, theta + fd_step, e_a, u_h, variant)
-    ssm = muscle_steady_states(params, theta - fd_step, e_a, u_h, variant)
+    ssp = settled_muscles(params, theta + fd_step, e_a, u_h, variant)
+    ssm = settled_muscles(params, theta - fd_step, e_a, u_h, variant)
     h2 = 2.0 * fd_step
     dnet = (net_terms(params, theta + fd_step, ssp, M_e) - net_terms(params, theta - fd_step, ssm, M_e)) / h2
     return (ssp["moment"] - ssm["moment"]) / h2, (ssp["F"] - ssm["F"]) / h2, dnet
 
 
 def point_stiffness(params, theta, e_a, u_h, M_e=0.0, variant="full", method="implicit", fd_step=1e-4, guess=None):
-    """Stiffnesses at one angle θ [rad] and per-muscle excitation ``e_a`` (M,) (unbatched; vmap it).
+    """Stiffnesses at one angle θ [rad] and per-muscle excitation ``e_a`` (M,) (vmap it), or at a batch
+    θ (N,), ``e_a`` (N, M), ``guess`` (N, M) or None (:func:`settled_muscles`: the fields gain the
+    leading (N,)).
 
     Returns:
         dict: ``ss`` (the settled muscles, dict of (M,)), ``net`` [N·m], ``k_i`` (M,),
