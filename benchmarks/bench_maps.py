@@ -1,21 +1,70 @@
-"""Benchmark: the equilibrium + stiffness map (issue 3) against a NumPy/SciPy point-by-point baseline.
+"""Benchmark: the equilibrium + stiffness map (issues 3, 15) against its reference path and SciPy.
 
-``python -m benchmarks.bench_maps [--quick]`` prints the JSON of :func:`run`.
-Compile time and run time are reported separately; the baseline (benchmarks/reference_numpy.py:
-brentq equilibrium on release from 0 and central-difference stiffness, point by point) is timed
-on a subset of the same grid points, checked to give the same numbers, and reported per point.
+``python -m benchmarks.bench_maps [--quick] [--baseline DIR]`` prints the JSON of :func:`run`.
+
+* the table map (``equilibrium_map(method="tables")``, the default) and the reference scan path
+  (``method="scan"``: today's algorithm, one Newton polish of 3 steps per point) compiled and timed
+  in the same process, interleaved (ABAB), with their answers compared (statuses, θ*, k_c);
+* ``--baseline DIR``: the same map timed by another checkout (``PYTHONPATH=DIR``, e.g. the main
+  before this change) in a subprocess between two in-process timings of the table map;
+* flops of each compiled map (XLA ``cost_analysis`` and the HLO count with loop trip counts of
+  :func:`benchmarks.bench_xla.hlo_flops`) against the CPU's float64 peak *measured* here with a
+  large matmul (all threads);
+* a NumPy/SciPy point-by-point baseline (benchmarks/reference_numpy.py) on a subset, per point.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import subprocess
 import sys
 import time
 
 import numpy as np
 
+_BASE_SNIPPET = r"""
+import json, sys, time, jax
+jax.config.update("jax_enable_x64", True)
+import wristjax as wj
+wj.use_exact_cpu_fusions()
+n, reps = int(sys.argv[1]), int(sys.argv[2])
+f = jax.jit(lambda p: wj.equilibrium_map(p, n))
+p = wj.default_params()
+t0 = time.perf_counter(); jax.block_until_ready(f(p)); first = time.perf_counter() - t0
+runs = []
+for _ in range(reps):
+    t0 = time.perf_counter(); jax.block_until_ready(f(p)); runs.append(time.perf_counter() - t0)
+print(json.dumps(dict(first_s=first, runs=runs)))
+"""
 
-def run(quick: bool = True) -> dict:
+
+def measured_peak_f64(n: int = 2048, repeats: int = 5) -> dict:
+    """The CPU's float64 rate on a large matmul (2 n³ flops per product), best of ``repeats``."""
+    import jax
+    import jax.numpy as jnp
+
+    a = jax.random.normal(jax.random.PRNGKey(0), (n, n), jnp.float64)
+    f = jax.jit(lambda x: x @ x)
+    jax.block_until_ready(f(a))
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(f(a))
+        best = min(best, time.perf_counter() - t0)
+    return dict(peak_flops=2.0 * n ** 3 / best, n=n, best_s=best)
+
+
+def _flops(compiled) -> dict:
+    from .bench_xla import _xla_cost, hlo_flops
+
+    xla = _xla_cost(compiled)
+    mine = hlo_flops(compiled.as_text())
+    return dict(xla_flops=float(xla.get("flops", float("nan"))), hlo_flops_with_trips=mine["flops"],
+                hlo_transcendentals=mine["transcendentals"], unknown_trip_loops=mine["unknown_trip_loops"])
+
+
+def run(quick: bool = True, baseline: str | None = None) -> dict:
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -25,21 +74,66 @@ def run(quick: bool = True) -> dict:
     import wristjax as wj
 
     from . import reference_numpy as ref
-    from ._shared import map_fn
-    from ._timing import time_jax
 
     p = wj.default_params()
     out = {"timings": {}, "ratios": {}, "checks": {}, "notes": []}
     n = 21 if quick else 101
-    fn = map_fn(n, "full")
-    t = time_jax(fn, p, repeats=2 if quick else 3, warmup=0)
-    r = t["out"]
-    out["timings"][f"map_{n}x{n}_full_with_stiffness"] = dict(
-        compile_s=t["compile_s"] - t["run_s"], run_s=t["run_s"], repeats=len(t["runs"]), n=n * n,
-        per_item_s=t["run_s"] / (n * n), note=f"device {jax.devices()[0].device_kind}; compile_s = first call - run_s")
-    counts = r.status_counts()
-    out["checks"]["status_counts"] = counts
-    # baseline on a subset
+    reps = 2 if quick else 5
+    fns, comp = {}, {}
+    for meth in ("tables", "scan"):
+        f = jax.jit(lambda q, meth=meth: wj.equilibrium_map(q, n, method=meth))
+        t0 = time.perf_counter()
+        comp[meth] = f.lower(p).compile()
+        out["timings"][f"map_{n}x{n}_{meth}_compile"] = dict(run_s=time.perf_counter() - t0, n=1, repeats=1,
+                                                             note="lower + compile, cold in this process")
+        fns[meth] = comp[meth]
+    res = {m: jax.block_until_ready(f(p)) for m, f in fns.items()}
+    runs = {m: [] for m in fns}
+    for _ in range(reps):  # interleaved ABAB
+        for m, f in fns.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(f(p))
+            runs[m].append(time.perf_counter() - t0)
+    med = {m: float(np.median(v)) for m, v in runs.items()}
+    for m in fns:
+        out["timings"][f"map_{n}x{n}_full_with_stiffness_{m}"] = dict(
+            run_s=med[m], runs=runs[m], repeats=reps, n=n * n, per_item_s=med[m] / (n * n),
+            note=f"equilibrium_map(method='{m}'); device {jax.devices()[0].device_kind}")
+    out["ratios"][f"map_{n}_tables_vs_scan_same_run"] = med["scan"] / med["tables"]
+    a, b = res["scan"], res["tables"]
+    out["checks"]["status_counts"] = b.status_counts()
+    out["checks"]["statuses_equal_tables_vs_scan"] = bool(np.all(np.asarray(a.status) == np.asarray(b.status)))
+    for fld in ("theta", "k_c", "k_total", "residual"):
+        out["checks"][f"max_abs_{fld}_tables_minus_scan"] = float(np.max(np.abs(np.asarray(getattr(a, fld))
+                                                                               - np.asarray(getattr(b, fld)))))
+    # flops against the measured float64 peak
+    peak = measured_peak_f64(1024 if quick else 2048)
+    out["checks"]["cpu_peak_gflops_f64_measured_matmul"] = peak["peak_flops"] / 1e9
+    for m in fns:
+        fl = _flops(comp[m])
+        fl["achieved_gflops"] = fl["hlo_flops_with_trips"] / med[m] / 1e9
+        fl["fraction_of_measured_peak"] = fl["hlo_flops_with_trips"] / med[m] / peak["peak_flops"]
+        out["checks"][f"flops_{m}"] = fl
+    out["notes"].append(f"peak: jit(x @ x) float64 {peak['n']}² best of 5 = {peak['best_s']:.4f} s, all threads")
+    if baseline:
+        env = dict(os.environ, PYTHONPATH=baseline, WRISTJAX_CACHE_DIR="off")
+        r = subprocess.run([sys.executable, "-c", _BASE_SNIPPET, str(n), str(reps)], env=env, capture_output=True,
+                           text=True, check=True, cwd=baseline)
+        base = json.loads(r.stdout.strip().splitlines()[-1])
+        after = []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            jax.block_until_ready(fns["tables"](p))
+            after.append(time.perf_counter() - t0)
+        tab = float(np.median(runs["tables"] + after))
+        bmed = float(np.median(base["runs"]))
+        out["timings"][f"map_{n}x{n}_baseline"] = dict(run_s=bmed, runs=base["runs"], repeats=reps, n=n * n,
+                                                       per_item_s=bmed / (n * n), first_call_s=base["first_s"],
+                                                       note=f"PYTHONPATH={baseline}, subprocess between the "
+                                                            "in-process table-map timings")
+        out["ratios"][f"map_{n}_tables_vs_baseline"] = bmed / tab
+    # SciPy baseline on a subset
+    r = b
     Pn = ref.numpy_params(p)
     rng = np.random.default_rng(0)
     k_sub = 4 if quick else 12
@@ -53,20 +147,13 @@ def run(quick: bool = True) -> dict:
         dth = max(dth, abs(th - float(r.theta[i, k])))
         if status == "converged":
             dk = max(dk, abs(kf["k_c"] - float(r.k_c[i, k])))
-    base = (time.perf_counter() - t0) / len(idx)
-    out["timings"]["scipy_point_by_point"] = dict(compile_s=0.0, run_s=base * len(idx), repeats=1, n=len(idx),
-                                                  per_item_s=base, note="reference_numpy.equilibrium_np + "
+    base_pp = (time.perf_counter() - t0) / len(idx)
+    out["timings"]["scipy_point_by_point"] = dict(run_s=base_pp * len(idx), repeats=1, n=len(idx),
+                                                  per_item_s=base_pp, note="reference_numpy.equilibrium_np + "
                                                   "stiffness_fd_np (brentq, central FD)")
-    out["checks"]["max_abs_theta_diff_rad"] = dth
-    out["checks"]["max_abs_k_c_diff_Nm_per_rad"] = dk
-    out["ratios"][f"maps_{n}_vs_scipy_per_point"] = base / (t["run_s"] / (n * n))
-    # implicit vs FD stiffness on the map
-    ki = wj.stiffness(p, r.theta, r.e_af, r.e_ae, method="implicit")
-    kf = wj.stiffness(p, r.theta, r.e_af, r.e_ae, method="fd", fd_step=1e-4)
-    conv = np.asarray(r.converged)
-    out["checks"]["max_abs_k_c_implicit_minus_fd"] = float(np.max(np.abs(np.asarray(ki["k_c"] - kf["k_c"]))[conv]))
-    rel = np.abs(np.asarray(ki["k_geom"]))[conv] / np.abs(np.asarray(ki["k_c"]))[conv]
-    out["checks"]["max_rel_F_drdtheta_term"] = float(rel.max())
+    out["checks"]["max_abs_theta_diff_vs_scipy_rad"] = dth
+    out["checks"]["max_abs_k_c_diff_vs_scipy_Nm_per_rad"] = dk
+    out["ratios"][f"maps_{n}_vs_scipy_per_point"] = base_pp / (med["tables"] / (n * n))
     c = wj.zero_torque_curve(p, 201)
     kc = np.asarray(c.k_c)[np.asarray(c.valid)]
     out["checks"]["C0_k_c_min_max"] = [float(kc.min()), float(kc.max())]
@@ -75,4 +162,5 @@ def run(quick: bool = True) -> dict:
 
 
 if __name__ == "__main__":
-    print(json.dumps(run(quick="--quick" in sys.argv), indent=2, default=float))
+    base = sys.argv[sys.argv.index("--baseline") + 1] if "--baseline" in sys.argv else None
+    print(json.dumps(run(quick="--quick" in sys.argv, baseline=base), indent=2, default=float))

@@ -311,15 +311,27 @@ def map_rows(params, ef_idx, ee_idx, levels, u_h, M_e, opts):
         dmf = cst(dTc[0, i] + dTc[1, k] + dbase)
         return mf, dmf, idx
 
-    def root(i, k):
-        mf, dmf, idx = table_row(i, k)
-        sol = release_table_root(fine, mf, dmf, opts.n_scan, m, limits)
-        ia, ib = sol["ia"], sol["ib"]
-        guess, _ = hermite(sol["x"], fine[ia], fine[ib], W[rm, idx, ia], W[rm, idx, ib], dW[rm, idx, ia],
-                           dW[rm, idx, ib])
-        return dict(sol, e_a=levels[idx], guess=guess)
+    def table_root(mf, dmf):
+        return release_table_root(fine, mf, dmf, opts.n_scan, m, limits)
 
-    sol = jax.vmap(root)(ef_idx, ee_idx)
+    L, N = levels.shape[0], ef_idx.shape[0]
+    if L * L <= 4 * N:
+        # every level pair at once from the dense (L, L, G) table (XLA CPU runs the per-point root on
+        # gathered table rows ~8x slower than on this broadcast), then each point's pair picked out
+        G = fine.shape[0]
+        MF = cst((Tc[0][:, None, :] + Tc[1][None, :, :] + base + M_e).reshape(L * L, G))
+        dMF = cst((dTc[0][:, None, :] + dTc[1][None, :, :] + dbase).reshape(L * L, G))
+        sol = jax.tree.map(lambda v: v[ef_idx * L + ee_idx], jax.vmap(table_root)(MF, dMF))
+    else:
+        sol = jax.vmap(lambda i, k: table_root(*table_row(i, k)[:2]))(ef_idx, ee_idx)
+
+    def warm(i, k, x, ia, ib):
+        idx = jnp.where(jnp.asarray(ch == 0), i, k)
+        guess, _ = hermite(x, fine[ia], fine[ib], W[rm, idx, ia], W[rm, idx, ib], dW[rm, idx, ia], dW[rm, idx, ib])
+        return levels[idx], guess
+
+    e_a, guess0 = jax.vmap(warm)(ef_idx, ee_idx, sol["x"], sol["ia"], sol["ib"])
+    sol = dict(sol, e_a=e_a, guess=guess0)
     e_a, x_h, at_limit, lim = sol["e_a"], sol["x"], sol["at_limit"], sol["lim"]
     # one exact Newton step on the net moment (muscles solved at the table root)
     ss, dss, net, dnet = settled_slope(cst(params), x_h, e_a, cst(u_h), cst(M_e), opts.variant, sol["guess"])
@@ -336,7 +348,6 @@ def map_rows(params, ef_idx, ee_idx, levels, u_h, M_e, opts):
     k2 = cst(k["net"] / jnp.where(k["k_total"] != 0.0, k["k_total"], 1.0))  # next Newton correction [rad]
     xtol = 1e3 * float(np.finfo(np.dtype(dt)).eps)
     bad = ~at_limit & ~(ok & (jnp.abs(k2) <= xtol))
-    N = ef_idx.shape[0]
     K = min(N, N // _REDO_DIV + 8)
     (sel,) = jnp.nonzero(bad, size=K, fill_value=N)
     fix = _polish_rows(params, {n: v[jnp.minimum(sel, N - 1)] for n, v in
