@@ -6,7 +6,9 @@ Same process, same CPU, interleaved timings (ABAB): the 101² equilibrium + stif
 (:func:`wristjax.equilibrium_map`, default table method) and a tremor batch (256 points × 2 s on the
 zero-torque curve C0 at 3-9 Hz, 0.2 N·m, via :func:`wristjax.tremor.points.batched_points`, the
 attenuation map's building block), each with the parameters cast by ``default_params(dtype=...)``
-(what the CLI's ``--float32`` does).  Errors of float32 against float64: θ*, k_c (converged points),
+and, for float32, x64 switched off around every call (``jax.enable_x64(False)``: what the CLI's
+``--float32`` does; with x64 on, a float64 constant in the simulator's RK4 step leaks into the float32
+loop carry and the trace fails).  Errors of float32 against float64: θ*, k_c (converged points),
 statuses, C0 (θ and k_c along it), tremor amplitude and attenuation (against the no-muscle joint).
 """
 
@@ -20,6 +22,18 @@ from pathlib import Path
 import numpy as np
 
 RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def _x32(f):
+    """``f`` run with x64 off (what the CLI's ``--float32`` does: no float64 anywhere, so no dtype leak
+    from a float64 constant into a float32 loop carry)."""
+    import jax
+
+    def g(*a):
+        with jax.enable_x64(False):
+            return f(*a)
+
+    return g
 
 
 def _time(fns, args, reps):
@@ -46,12 +60,13 @@ def run(quick: bool = False) -> dict:
     from wristjax.dynamics import DEFAULT_DT
     from wristjax.tremor.points import batched_points, co_contraction_curve, curve_at
 
-    P = {"f64": wj.default_params(dtype=jnp.float64), "f32": wj.default_params(dtype=jnp.float32)}
+    P = {"f64": wj.default_params(dtype=jnp.float64), "f32": _x32(lambda: wj.default_params(dtype=jnp.float32))()}
     out = {"timings": {}, "ratios": {}, "checks": {}, "notes": []}
     n = 41 if quick else 101
     reps = 2 if quick else 4
     # ---- map ----
     fmap = {k: jax.jit(lambda p: wj.equilibrium_map(p, n)) for k in P}
+    fmap["f32"] = _x32(fmap["f32"])
     first = {}
     res = {}
     for k, f in fmap.items():
@@ -77,7 +92,7 @@ def run(quick: bool = False) -> dict:
     out["checks"]["map_max_rel_k_c_err_converged"] = float(np.max((np.abs(kc32 - kc64) / np.abs(kc64))[conv]))
     out["checks"]["map_max_residual_f32_Nm"] = float(np.max(np.asarray(b.residual)[sb == 0]))
     # ---- C0 ----
-    c = {k: wj.zero_torque_curve(P[k], 101) for k in P}
+    c = {"f64": wj.zero_torque_curve(P["f64"], 101), "f32": _x32(lambda: wj.zero_torque_curve(P["f32"], 101))()}
     v = np.asarray(c["f64"].valid) & np.asarray(c["f32"].valid)
     out["checks"]["C0_valid_points_differ"] = int(np.sum(np.asarray(c["f64"].valid) != np.asarray(c["f32"].valid)))
     for fld in ("e_ae", "theta", "k_c"):
@@ -93,7 +108,8 @@ def run(quick: bool = False) -> dict:
     kw = dict(duration=2.0, dt=DEFAULT_DT, save_every=10)
 
     def batch(variant):
-        return {k: (lambda k=k: batched_points(P[k], variant, ef, ee, amp, freq, kc, 1.0, **kw)) for k in P}
+        fns = {k: (lambda k=k: batched_points(P[k], variant, ef, ee, amp, freq, kc, 1.0, **kw)) for k in P}
+        return dict(fns, f32=_x32(fns["f32"]))
 
     tb = {}
     trem = {}

@@ -224,6 +224,10 @@ def run(quick: bool = True) -> dict:
     f101 = map_fn(101)
     t101 = time_jax(f101, params, repeats=3)
     wj_per_point = t101["run_s"] / 101 ** 2
+    # the reference scan path (the map before the table method), same process
+    fscan = jax.jit(lambda q: wj.equilibrium_map(q, 101, method="scan"))
+    tscan = time_jax(fscan, params, repeats=3)
+    scan_per_point = tscan["run_s"] / 101 ** 2
     # side-by-side map without reflex (OpenSim has none), same grid as OpenSim
     p0 = params.replace(k_rfs=0.0, k_rfd=0.0)
     eq = map_fn(n)(p0)
@@ -247,9 +251,14 @@ def run(quick: bool = True) -> dict:
                             "note": f"{n}x{n} grid, {evals_per_point:.1f} equilibrateMuscles calls per point; "
                                     f"model build {build_s:.2f} s"},
             "wristjax_map_101": {"compile_s": t101["compile_s"], "run_s": t101["run_s"], "n": 101 ** 2,
-                                 "per_item_s": wj_per_point, "repeats": 3, "note": "full model, reflex on"},
+                                 "per_item_s": wj_per_point, "repeats": 3,
+                                 "note": "full model, reflex on, method='tables' (default)"},
+            "wristjax_map_101_scan": {"compile_s": tscan["compile_s"], "run_s": tscan["run_s"], "n": 101 ** 2,
+                                      "per_item_s": scan_per_point, "repeats": 3,
+                                      "note": "full model, reflex on, method='scan' (reference path)"},
         },
-        "ratios": {"maps_opensim_vs_wristjax_per_point": os_per_point / wj_per_point},
+        "ratios": {"maps_opensim_vs_wristjax_per_point": os_per_point / wj_per_point,
+                   "maps_opensim_vs_wristjax_scan_per_point": os_per_point / scan_per_point},
         "checks": {
             "moment_arm_at_0_max_abs_diff_m": r0_err,
             "moment_arm_max_abs_diff_over_range_m": float(np.max(np.abs(r_os - r_wj))),

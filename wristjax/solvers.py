@@ -70,7 +70,7 @@ def _solve_chandrupatla(f, args, lo, hi, x0, n_iter, f_ends=None):
     def body(_, st):
         a, b, c, fa, fb, fc, t, done = st
         xt = a + t * (b - a)
-        ft = f(xt, args)
+        ft = jnp.asarray(f(xt, args), jnp.result_type(fa))  # the bracket's dtype (no float64 leak into float32)
         same = jnp.sign(ft) == jnp.sign(fa)
         c_n, fc_n = jnp.where(same, a, b), jnp.where(same, fa, fb)
         b_n, fb_n = jnp.where(same, b, a), jnp.where(same, fb, fa)

@@ -278,7 +278,9 @@ def release_equilibrium(params, e_a, u_h, M_e=0.0, variant="full", n_scan: int =
         raise ValueError(f"method must be 'bracket' or 'newton', got {method!r}")
     f = NET_MOMENT[variant]
     dtype = dtype_of(params)
-    args = (params, e_a, u_h, jnp.asarray(M_e, dtype=dtype))
+    # the parameters' dtype throughout (a float64 e_a with float32 params would leak into the solve)
+    args = (params, jnp.asarray(e_a, dtype), jnp.asarray(u_h, dtype), jnp.asarray(M_e, dtype=dtype))
+    e_a, u_h = args[1], args[2]
     grid = scan_grid(params, n_scan)
     mg = jax.vmap(lambda th: f(th, args))(grid)
     sol = release_solve(params, e_a, u_h, args[3], grid, mg, variant, n_scan, n_iter, method=method)
