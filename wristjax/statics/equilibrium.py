@@ -282,9 +282,11 @@ def map_rows(params, ef_idx, ee_idx, levels, u_h, M_e, opts):
     row at the result (:func:`~wristjax.statics.stiffness.point_stiffness`), every point
     evaluation batched muscle-outer.  A point whose Newton step was not accepted, or whose next
     Newton correction at θ* exceeds 1000 eps rad (a kink of the net moment, e.g. a spindle
-    threshold, between the table root and θ*), is redone by the reference path below, up to
-    N // 16 + 8 such points; beyond that the rest keep the fast result with status FAILED if
-    they would otherwise count as converged (flagged, never silently inaccurate).
+    threshold, between the table root and θ*), is redone from there by the reference polish
+    (``opts.n_polish`` safeguarded Newton steps in its scan cell, :func:`_polish_rows`), up to
+    N // _REDO_DIV + 8 such points (83 of the default 101² map's 10,201); beyond that the rest keep
+    the fast result with status FAILED if they would otherwise count as converged (flagged, never
+    silently inaccurate).
     "scan": the reference path, the scan's bracket polished by ``opts.n_polish`` Newton steps per
     point (:func:`~wristjax.statics.release.release_solve`).
     """
