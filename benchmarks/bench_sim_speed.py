@@ -116,7 +116,7 @@ def w_traj() -> dict:
     import wristjax as wj
     import wristjax.trajectory as T
 
-    dt = getattr(T, "FIT_DT", T.DEFAULT_DT)
+    dt = getattr(T, "FIT_DT", T.DEFAULT_DT)  # the step make_problem uses by default
     p = wj.default_params()
     inp = wj.make_inputs(3, e_af=0.2, e_ae=0.2, M_e=wj.sinusoid(0.1, 5.0))
     D = 4.0
@@ -233,7 +233,10 @@ def main() -> None:
                 res[n][tag].append(r)
                 print(n, tag, r, flush=True)
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "sim_speed.json").write_text(json.dumps(res, indent=1))
+    path = RESULTS / "sim_speed.json"
+    if a.only and path.exists():  # a partial rerun replaces those workloads and keeps the others
+        res = {**json.loads(path.read_text()), **res}
+    path.write_text(json.dumps(res, indent=1))
     write_md(res)
 
 

@@ -65,7 +65,7 @@ def delay_steps(params: Params, dt: float) -> np.ndarray:
     r = tau / dt
     whole = np.abs(r - np.rint(r)) <= _WHOLE_STEP_TOL * np.maximum(r, 1.0)
     n = np.where(whole, np.rint(r), np.ceil(r))
-    if np.any(n < 1):
+    if np.any(np.where(whole, np.rint(r), np.floor(r)) < 1):  # dt > tau_d: the read would need step k itself
         raise ValueError(
             f"dt = {dt} s is longer than the shortest reflex delay min tau_d = {tau.min()} s; "
             f"dt must be <= every tau_d = {tau.tolist()} s")

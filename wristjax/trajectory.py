@@ -10,14 +10,10 @@ import jax.numpy as jnp
 
 from .params import Params
 
-__all__ = ["Trajectory", "DEFAULT_DT", "FIT_DT"]
+__all__ = ["Trajectory", "DEFAULT_DT"]
 
-#: default integration step [s] of :func:`wristjax.simulate`; from the integrator study (README "Integrator")
+#: default integration step [s]; from the integrator study (README)
 DEFAULT_DT = 2e-4
-#: default step [s] of a fit's forward model (:func:`wristjax.inference.make_problem`): the largest step of
-#: the accuracy-cost study whose fit loss is within 0.01 of the converged loss on a Fig. 3-type FES pulse
-#: recording (5.4e-3 at 0.5 ms; 0.022 at 1 ms; benchmarks/results/accuracy_cost.md)
-FIT_DT = 5e-4
 
 
 @dataclass(frozen=True)

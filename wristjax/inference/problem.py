@@ -24,7 +24,7 @@ from ..model import VARIANTS, check_variant
 from ..params import JOINT_FIELDS, MAY_BE_NEGATIVE, MAY_BE_ZERO, MUSCLE_FIELDS, UNITS, Params
 from ..signal import dominant_frequency
 from ..dynamics import delay_steps, simulate
-from ..trajectory import FIT_DT
+from ..trajectory import DEFAULT_DT
 
 __all__ = ["DRIVE_FIELDS", "NOT_FITTABLE", "FreeParam", "natural", "parse_free", "apply_free", "FitProblem",
            "make_problem"]
@@ -267,12 +267,10 @@ def _pad(a, n):
 
 
 def make_problem(recordings, params0: Params, *, free, drive0=None, bounds=None, start=None, variant="full",
-                 dt=FIT_DT, sigma_rate=0.02, sigma_angle=0.005, max_frequency=200.0) -> FitProblem:
+                 dt=DEFAULT_DT, sigma_rate=0.02, sigma_angle=0.005, max_frequency=200.0) -> FitProblem:
     """Build the fit problem (parsed free parameters, stacked data, jitted residuals).
 
-    Arguments as for :func:`fit`, except the default step ``dt`` = :data:`wristjax.trajectory.FIT_DT`
-    (0.5 ms) [s]: the largest step whose loss is within 0.01 of the converged loss on a Fig. 3-type
-    FES pulse recording (benchmarks/accuracy_cost_study.py; 2.5x fewer steps than 0.2 ms).  Mostly useful to evaluate the loss / residuals /
+    Arguments as for :func:`fit`.  Mostly useful to evaluate the loss / residuals /
     Jacobian of a fit problem directly (tests, benchmarks).  Over 80 lines on purpose: the nested
     residual functions close over the stacked data built just above them.
     """
