@@ -134,26 +134,9 @@ _RK4_C_INPUT = np.array([0.0, 0.5, 0.5, 1.0 - 2.0 ** -20])
 _RK4_B = np.array([1.0, 2.0, 2.0, 1.0]) / 6.0
 
 
-def _flatten(y):
-    """The continuous state dict as one vector (θ, ω, then the five per-muscle fields)."""
-    return jnp.concatenate([jnp.reshape(y[n], (-1,)) for n in _CONT])
-
-
-def _unflatten(v, M):
-    out = {n: v[2 + i * M:2 + (i + 1) * M] for i, n in enumerate(_CONT[2:])}
-    return dict(theta=v[0], omega=v[1], **out)
-
-
 def _rk4_step(params, inputs, variant, y, t, dt, e_pulse, u_rf_del):
-    """One classical RK4 step.  Returns (y_new, step-average reflex output).
-
-    Layout (benchmarks/bench_sim_speed.py, "per-step cost"): the four stages are unrolled and
-    each stage's rates (with the spindle's ε⁺) leave ``state_rates`` as ONE flat vector, so XLA
-    compiles a stage into one or two fused loops with no loop-carried stage dicts.  (A
-    ``lax.scan`` over the stages with dict carries ran 28 kernels and 25 carry copies per step;
-    unrolled with dict outputs, XLA duplicated the muscle model into each rate's fusion, 3x the
-    flops.)  Stages 2 and 3 share their input time t + dt/2, so the inputs are read three times
-    per step, not four.
+    """One classical RK4 step; the four stages run as a ``lax.scan`` so the right-hand
+    side is traced (and compiled) once.  Returns (y_new, step-average reflex output).
 
     The step average of eq. (12), u_rf = max(k_rfs ε⁺ + k_rfd ε̇⁺, 0), is taken term by term:
     the static part from the RK4-weighted stage values of ε⁺ = max(ε_if, 0), the dynamic part
@@ -161,29 +144,26 @@ def _rk4_step(params, inputs, variant, y, t, dt, e_pulse, u_rf_del):
     of ε̇⁺ itself is O(1) wrong on the step where a spindle turns taut (ε̇⁺ jumps there), which made
     the reflexive model converge at first order (integrator study, section C).
     """
-    M = params.n_muscles
-    y0 = _flatten(y)
-    acc = jnp.zeros_like(y0)
-    e_acc = jnp.zeros((M,), y0.dtype)
-    k = ins = None
-    for i in range(4):
-        c, b, c_in = (float(v[i]) for v in (_RK4_A, _RK4_B, _RK4_C_INPUT))
-        yy = y0 if k is None else y0 + (c * dt) * k
-        if i != 2:  # stage 3 reads the inputs of stage 2 (same time)
-            u_h, e_dir, M_e = _muscle_inputs(params, inputs, t + c_in * dt)
-            ins = (u_h, e_dir + e_pulse, M_e)
-        dk, aux = state_rates(params, _unflatten(yy, M), *ins, u_rf_del, variant)
-        kk = jnp.concatenate([_flatten(dk), jnp.maximum(aux["eps_if"], 0.0)])
-        k = kk[:-M]
-        acc = acc + b * k
-        e_acc = e_acc + b * kk[-M:]
-    y_new = _unflatten(y0 + dt * acc, M)
+
+    def stage(carry, cb):
+        acc, k_prev, e_acc = carry
+        c, b, c_in = cb[0], cb[1], cb[2]
+        yy = {n: y[n] + c * dt * k_prev[n] for n in _CONT}
+        u_h, e_dir, M_e = _muscle_inputs(params, inputs, t + c_in * dt)
+        k, aux = state_rates(params, yy, u_h, e_dir + e_pulse, M_e, u_rf_del, variant)
+        acc = {n: acc[n] + b * k[n] for n in _CONT}
+        return (acc, k, e_acc + b * jnp.maximum(aux["eps_if"], 0.0)), None
+
+    zero = {n: jnp.zeros_like(y[n]) for n in _CONT}
+    cb = jnp.stack([jnp.asarray(v, y["theta"].dtype) for v in (_RK4_A, _RK4_B, _RK4_C_INPUT)], 1)
+    (acc, _, e_avg), _ = lax.scan(stage, (zero, zero, jnp.zeros_like(y["a"])), cb)
+    y_new = {n: y[n] + dt * acc[n] for n in _CONT}
     if variant != "full":
         return y_new, jnp.zeros_like(y["a"])
     mp = params.muscles
     e_old = jnp.maximum(spindle_strain(y["l_m"], y["l_if"], mp), 0.0)
     e_new = jnp.maximum(spindle_strain(y_new["l_m"], y_new["l_if"], mp), 0.0)
-    u_avg = jnp.maximum(mp.k_rfs * e_acc + mp.k_rfd * (e_new - e_old) / dt, 0.0)
+    u_avg = jnp.maximum(mp.k_rfs * e_avg + mp.k_rfd * (e_new - e_old) / dt, 0.0)
     return y_new, u_avg
 
 
