@@ -12,8 +12,8 @@ Workloads (full model: compliant tendon, spindles, delayed reflex):
   XLA counts a loop body once: its flops are those of ONE stage), and the CPU's float64 peak measured
   here as a 2,048² float64 matmul.
 * ``traj``: one trajectory, e_af = e_ae = 0.2, tremor moment 0.1 N·m at 5 Hz, 4 s, sampled at
-  100 Hz, at each tree's fit default step (old 0.2 ms, new ``FIT_DT``); θ error against the same
-  run at 0.2 ms.
+  100 Hz, at each tree's fit default step (``FIT_DT`` where a tree defines one, else ``DEFAULT_DT``);
+  θ error against the same run at 0.2 ms.
 * ``fit``: the loss of ``make_problem`` (default step) and its gradient on a 10 s Fig. 3-type
   recording (tremor moment, FES pulse co-contraction from 5 s, noise 0.02 rad/s), free F0, b_p, k_p
   and the drive; the recording is written once and read by both.
