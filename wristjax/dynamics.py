@@ -65,7 +65,7 @@ def delay_steps(params: Params, dt: float) -> np.ndarray:
     r = tau / dt
     whole = np.abs(r - np.rint(r)) <= _WHOLE_STEP_TOL * np.maximum(r, 1.0)
     n = np.where(whole, np.rint(r), np.ceil(r))
-    if np.any(n < 1):
+    if np.any(np.where(whole, np.rint(r), np.floor(r)) < 1):  # dt > tau_d: the read would need step k itself
         raise ValueError(
             f"dt = {dt} s is longer than the shortest reflex delay min tau_d = {tau.min()} s; "
             f"dt must be <= every tau_d = {tau.tolist()} s")
@@ -254,14 +254,13 @@ def simulate(params: Params, inputs: Inputs, *, duration: float, dt: float = DEF
     return _simulate(params, inputs, theta0, n_save, save_every, float(dt), variant, n_buf, n_pulses)
 
 
-@partial(jax.jit, static_argnums=(3, 4, 5, 6, 7, 8))
-def _simulate(params, inputs, theta0, n_save, save_every, dt, variant, n_buf, n_pulses):
+def _step_fn(params, inputs, dt, variant, n_buf, n_pulses):
+    """The scan body of :func:`_simulate`, ``one_step(carry, k) -> (carry, None)`` with carry =
+    (State, delay line (n_buf + 2, M), e_pulse (M,), θ extent (2,)), and ``delayed(buf, k)``, the
+    delayed reflex averaged over step k.  Separate so that benchmarks can compile one step."""
     M = params.n_muscles
-    st0, u_rf0, _, _ = initial_state(params, inputs, variant=variant, theta0=theta0)
-    dtype = st0.theta.dtype
     nd, phi = _delay_read(params.muscles.tau_d, dt, n_buf)
     n_line = n_buf + 2  # slots k-n and k-n-1 are read before slot k is written: n + 1 <= n_buf + 2
-    buf0 = jnp.broadcast_to(u_rf0, (n_line, M)).astype(dtype)
     cols = jnp.arange(M)
     mp = params.muscles
 
@@ -272,6 +271,7 @@ def _simulate(params, inputs, theta0, n_save, save_every, dt, variant, n_buf, n_
 
     def one_step(carry, k):
         st, buf, _, ext = carry
+        dtype = st.theta.dtype
         t = k * dt
         u_del = delayed(buf, k)
         if inputs.pulses is not None:
@@ -293,6 +293,23 @@ def _simulate(params, inputs, theta0, n_save, save_every, dt, variant, n_buf, n_
         ext = jnp.stack([jnp.minimum(ext[0], st_new.theta), jnp.maximum(ext[1], st_new.theta)])
         return (st_new, buf, e_pulse, ext), None
 
+    return one_step, delayed
+
+
+def _initial_carry(params, inputs, theta0, variant, n_buf):
+    """(carry of :func:`_step_fn` at t = 0, u_rf at rest (M,))."""
+    M = params.n_muscles
+    st0, u_rf0, _, _ = initial_state(params, inputs, variant=variant, theta0=theta0)
+    dtype = st0.theta.dtype
+    buf0 = jnp.broadcast_to(u_rf0, (n_buf + 2, M)).astype(dtype)
+    return (st0, buf0, jnp.zeros((M,), dtype), jnp.stack([st0.theta, st0.theta])), u_rf0
+
+
+@partial(jax.jit, static_argnums=(3, 4, 5, 6, 7, 8))
+def _simulate(params, inputs, theta0, n_save, save_every, dt, variant, n_buf, n_pulses):
+    carry0, u_rf0 = _initial_carry(params, inputs, theta0, variant, n_buf)
+    one_step, delayed = _step_fn(params, inputs, dt, variant, n_buf, n_pulses)
+
     def save_block(carry, i):
         k0 = i * save_every
         carry, _ = lax.scan(one_step, carry, k0 + jnp.arange(save_every))
@@ -301,8 +318,7 @@ def _simulate(params, inputs, theta0, n_save, save_every, dt, variant, n_buf, n_
         u_del = delayed(buf, k)
         return carry, _observe(params, inputs, variant, st, k * dt, e_pulse, u_del, ext)
 
-    e0 = jnp.zeros((M,), dtype)
-    ext0 = jnp.stack([st0.theta, st0.theta])
-    obs0 = _observe(params, inputs, variant, st0, jnp.zeros((), dtype), e0, u_rf0, ext0)
-    _, obs = lax.scan(save_block, (st0, buf0, e0, ext0), jnp.arange(n_save))
+    st0, _, e0, ext0 = carry0
+    obs0 = _observe(params, inputs, variant, st0, jnp.zeros((), st0.theta.dtype), e0, u_rf0, ext0)
+    _, obs = lax.scan(save_block, carry0, jnp.arange(n_save))
     return jax.tree.map(lambda a, b: jnp.concatenate([a[None], b], 0), obs0, obs)
