@@ -136,3 +136,15 @@ def test_reflex_enters_u_n_exactly_tau_d_later(p3, theta_eq02):
             err = {lag: np.max(np.abs(u_n[lag:] - step_avg[: len(u_n) - lag])) for lag in (nd - 1, nd, nd + 1)}
             assert err[nd] < 0.1 * min(err[nd - 1], err[nd + 1]), err
             assert err[nd] < 0.01 * u_rf[:, m].max(), err
+
+
+def test_float32_params_in_an_x64_session():
+    """float32 parameters under x64 (a float32 throughput study): the inputs follow the params' dtype,
+    the trajectory is float32 and within float32 accuracy of the float64 one."""
+    p64 = wj.default_params()
+    p32 = wj.default_params(dtype=jnp.float32)
+    inp = wj.make_inputs(p64.n_muscles, e_af=0.2, e_ae=0.2, M_e=wj.sinusoid(0.1, 5.0))
+    t64 = wj.simulate(p64, inp, duration=0.1)
+    t32 = wj.simulate(p32, inp, duration=0.1)
+    assert t32.theta.dtype == jnp.float32 and t64.theta.dtype == jnp.float64
+    np.testing.assert_allclose(np.asarray(t32.theta), np.asarray(t64.theta), atol=1e-4)

@@ -236,6 +236,11 @@ def simulate(params: Params, inputs: Inputs, *, duration: float, dt: float = DEF
         return simulate_reduced(params, inputs, reduced_stiffness, duration=duration, dt=dt, theta0=theta0,
                                 save_every=save_every)
     _validate_call(params, inputs, duration, dt, variant, save_every, max_frequency)
+    # the inputs follow the parameters' dtype: float32 params in an x64 session (a float32 throughput
+    # study) would otherwise promote the state to float64 inside the scan and fail there
+    dtype = jnp.result_type(params.joint.J)
+    inputs = jax.tree.map(lambda x: jnp.asarray(x).astype(dtype) if jnp.issubdtype(jnp.result_type(x), jnp.floating)
+                          else x, inputs)
     n_steps = int(round(duration / dt))
     n_save = n_steps // save_every
     concrete = not any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(params))
