@@ -102,16 +102,21 @@ def make_case(seed, p0, e_af, e_ae, variant=VARIANT, kind="simulate", scale=1.0)
     return rec, truth
 
 
-def whittle_case(rec, truth, p0, skip=2.0, variant=VARIANT):
+def whittle_case(rec, truth, p0, skip=2.0, variant=VARIANT, hessian=True):
+    """One Whittle fit; per free name the estimate, truth and the error in s.e. of every covariance method
+    (``z`` of the default, ``z_by_method``); ``hessian``: also the exact Hessian's (its compile is long)."""
     t0 = time.time()
     prob = make_whittle_problem(rec, p0, free=FREE, variant=variant, skip=skip)  # compiled once per structure
-    res = wj.fit_whittle(rec, p0, problem=prob, progress=False)
+    res = wj.fit_whittle(rec, p0, problem=prob, progress=False, hessian=hessian)
     row = dict(status=res.status, n_steps=res.n_steps, wall_s=time.time() - t0, first_step_s=res.first_step_time,
-               nll=res.nll)
+               nll=res.nll, covariance=res.extra["covariance_method"], n_blocks=res.extra["n_blocks"])
     for n in FREE:
         e, s = res.estimate(n)
-        row[n] = dict(estimate=e, stderr=s, stderr_fisher=float(res.stderr_fisher[res.names.index(n)]),
-                      truth=truth[n], z=(e - truth[n]) / s if s > 0 else float("nan"))
+        i = res.names.index(n)
+        se_m = {k: float(v[i]) for k, v in res.extra["stderr_by_method"].items()}
+        row[n] = dict(estimate=e, stderr=s, stderr_by_method=se_m, truth=truth[n],
+                      z=(e - truth[n]) / s if s > 0 else float("nan"),
+                      z_by_method={k: (e - truth[n]) / v if v > 0 else float("nan") for k, v in se_m.items()})
     return row
 
 
@@ -126,10 +131,12 @@ def sinusoid_case(rec, truth, p0):
     return row
 
 
-def summarise(rows, names):
+def summarise(rows, names, method=None):
+    """Per name: coverage of the 2-s.e. interval, mean / rms error in s.e. (of ``method``; None: the fit's
+    default ``z``), relative errors."""
     out = {}
     for n in names:
-        z = np.array([r[n]["z"] for r in rows], float)
+        z = np.array([r[n]["z"] if method is None else r[n]["z_by_method"].get(method, np.nan) for r in rows], float)
         rel = np.array([(r[n]["estimate"] - r[n]["truth"]) / r[n]["truth"] for r in rows])
         out[n] = dict(coverage_2se=float(np.mean(np.abs(z) <= 2.0)), mean_error_se=float(np.nanmean(z)),
                       rms_error_se=float(np.sqrt(np.nanmean(z**2))), mean_rel_error=float(np.mean(rel)),
@@ -154,11 +161,20 @@ def markdown(summary, sin_summary, meta):
             lines.append(f"| `{n}` | {100 * s['coverage_2se']:.0f} % | {s['mean_error_se']:+.2f} | "
                          f"{s['rms_error_se']:.2f} | {100 * s['mean_rel_error']:+.2f} % | "
                          f"{100 * s['rms_rel_error']:.2f} % |")
+    by = meta.get("summary_by_method") or {}
+    if by:
+        lines += ["", "Every covariance method on the same fits (inside 2 s.e. / mean error in s.e.); `sandwich`: "
+                  "F⁻¹ (Σ_b g_b g_bᵀ) F⁻¹ over blocks of adjacent bins 1 Hz wide; `model_sandwich`: F⁻¹ M F⁻¹ with the "
+                  "exact Gaussian bin covariance; `fisher`: F⁻¹; `hessian`: H⁻¹ (Laplace):", "",
+                  "| parameter | " + " | ".join(by) + " |", "|---|" + "---|" * len(by)]
+        for n in summary:
+            cells = [f"{100 * by[m][n]['coverage_2se']:.0f} % / {by[m][n]['mean_error_se']:+.2f}" for m in by]
+            lines.append(f"| `{n}` | " + " | ".join(cells) + " |")
     lines += ["", f"Timing: {meta['timing']}", ""]
     return "\n".join(lines)
 
 
-def main(n_seeds=20, variant=VARIANT):
+def main(n_seeds=20, variant=VARIANT, hessian=True):
     p0 = wj.default_params()
     cv = wj.zero_torque_curve(p0)
     e_af, e_ae = (float(v) for v in wj.f0(cv, U_C0))
@@ -168,12 +184,16 @@ def main(n_seeds=20, variant=VARIANT):
         t0 = time.time()
         rec, truth = make_case(seed, p0, e_af, e_ae, variant)
         t_sim = time.time() - t0
-        row = whittle_case(rec, truth, p0, variant=variant)
+        row = whittle_case(rec, truth, p0, variant=variant, hessian=hessian)
         row["seed"], row["simulate_s"] = seed, t_sim
         rows.append(row)
-        print(json.dumps({"seed": seed, **{n: round(row[n]["z"], 3) for n in REPORT}, "status": row["status"],
+        print(json.dumps({"seed": seed, **{n: {m: round(v, 3) for m, v in row[n]["z_by_method"].items()}
+                                           for n in REPORT}, "status": row["status"],
                           "steps": row["n_steps"], "wall_s": round(row["wall_s"], 1), "sim_s": round(t_sim, 1)}),
               flush=True)
+        OUT.mkdir(parents=True, exist_ok=True)  # the rows so far (a long study can be stopped and reported)
+        (OUT / f"whittle_coverage{'' if variant == VARIANT else '_' + variant}_rows.json").write_text(
+            json.dumps(rows, indent=1))
     w = [r["wall_s"] for r in rows]
     meta = dict(n_seeds=n_seeds, C0_point=dict(u_c0=U_C0, e_af=e_af, e_ae=e_ae),
                 setup=(f"16 s at 100 Hz, {variant} model (dt 0.2 ms; recordings and fits), FES off 0-8 s then "
@@ -186,6 +206,9 @@ def main(n_seeds=20, variant=VARIANT):
                         f"compile); total {time.time() - t_all:.0f} s"))
     OUT.mkdir(parents=True, exist_ok=True)
     summary = summarise(rows, REPORT + ["gyro_noise"])
+    methods = list(rows[0]["k_p"]["z_by_method"])
+    meta["summary_by_method"] = {m: summarise(rows, REPORT + ["gyro_noise"], m) for m in methods}
+    meta["covariance_default"] = rows[0]["covariance"]
     sfx = "" if variant == VARIANT else f"_{variant}"
     (OUT / f"whittle_coverage{sfx}.json").write_text(json.dumps(dict(meta=meta, summary=summary, rows=rows), indent=1))
     report(sfx)

@@ -111,16 +111,24 @@ def test_whittle_gradient_matches_finite_differences(passive_case):
 
 
 def test_single_seed_recovery_on_the_passive_joint(passive_case):
-    """Truth inside 3 s.e. for every free parameter; the Hessian and Fisher errors agree within 30 %."""
+    """Truth inside 3 s.e. for every free parameter; the Hessian, Fisher and both sandwich errors agree within
+    30 % (one long segment of Gaussian data from the model itself: bins nearly independent, no misspecification)."""
     t, x, seg, truth = passive_case
     res = wj.fit_whittle((t, x), wj.default_params(), segments=seg, variant="no_muscle", progress=False,
-                         free=list(truth))
+                         free=list(truth), hessian=True)
     assert res.status in ("converged", "stalled"), res.message
     for n in truth:
         e, s = res.estimate(n)
         assert np.isfinite(s) and s > 0
         assert abs(e - truth[n]) <= 3 * s, (n, e, s, truth[n])
-    np.testing.assert_allclose(res.stderr, res.stderr_fisher, rtol=0.3)
+    by = res.extra["stderr_by_method"]
+    assert set(by) == {"sandwich", "model_sandwich", "fisher", "hessian"}
+    np.testing.assert_array_equal(res.stderr, by[res.extra["covariance_method"]])
+    for m in ("hessian", "model_sandwich"):
+        np.testing.assert_allclose(by[m], res.stderr_fisher, rtol=0.3, err_msg=m)
+    # the empirical meat comes from one realisation's 1-Hz blocks (14 here): noisy, same order
+    ratio = by["sandwich"] / res.stderr_fisher
+    assert np.all((ratio > 1 / 3) & (ratio < 3)), ratio
     assert any("J held" in a for a in res.assumptions)
     assert any("no FES condition" in a for a in res.assumptions)
     p_at, drv_at, sg_at = res.params_at(res.estimates)
@@ -183,3 +191,51 @@ def test_real_trace_drive_fit_reproduces_the_measured_spectrum():
     chk = wj.spectrum_check(res, imu.t, imu.rate)
     assert abs(chk["peak_model_hz"] - chk["peak_measured_hz"]) <= 0.25, (chk["peak_model_hz"], chk["peak_measured_hz"])
     assert abs(chk["band_power_ratio"] - 1) <= 0.2, chk["band_power_ratio"]
+
+
+def test_periodogram_covariance_against_the_dense_formula_and_monte_carlo():
+    """Cov(I_k, I_l) of a Gaussian segment: the FFT form equals the dense F Γ Fᴴ form (independent
+    reference) to rounding, and Monte Carlo (40,000 draws) within its sampling error, correlations included
+    (a segment only 4 decay times long: neighbouring bins correlated by up to ~0.1)."""
+    from wristjax.inference.whittle import periodogram_covariance
+    n, fs, noise = 48, 100.0, 0.05
+    tau = np.arange(n)
+    c = np.exp(-tau / 12.0) * np.cos(2 * np.pi * 0.1 * tau)  # a resonance 10 Hz, decay 0.12 s
+    bins = np.arange(1, n // 2)
+    C = periodogram_covariance(c, n, bins, fs, noise)
+    G = c[np.abs(tau[:, None] - tau[None, :])] + noise * np.eye(n)
+    F = np.exp(-2j * np.pi * np.outer(bins, tau) / n)
+    dense = (2 / (fs * n)) ** 2 * (np.abs(F @ G @ F.conj().T) ** 2 + np.abs(F @ G @ F.T) ** 2)
+    np.testing.assert_allclose(C, dense, rtol=1e-10, atol=1e-14 * dense.max())
+    X = np.random.default_rng(0).standard_normal((40000, n)) @ np.linalg.cholesky(G).T
+    Cm = np.cov((2 * np.abs(np.fft.fft(X, axis=1)[:, bins]) ** 2 / (fs * n)).T)
+    assert np.max(np.abs(Cm - C)) < 0.05 * np.max(C)
+    R, Rm = (M / np.sqrt(np.outer(np.diag(M), np.diag(M))) for M in (C, Cm))
+    off = ~np.eye(bins.size, dtype=bool)
+    assert np.max(np.abs(R - Rm)[off]) < 0.04, np.max(np.abs(R - Rm)[off])  # MC s.e. of a correlation 0.005
+    assert np.max(np.abs(R[off])) > 0.05  # bins of a 48-sample segment are correlated (the largest ~0.1 here)
+
+
+def test_residual_jacobian_by_the_chain_rule_equals_forward_mode(passive_case):
+    """The LM's ∂r/∂z (slope · ∂log Ī/∂x · dx/dz from one compiled evaluation) equals jax.jacfwd of the
+    deviance residuals of the expected periodogram, and Σ_b g_b (the sandwich's block scores) is -∂ℓ/∂x."""
+    import jax
+    from wristjax.inference.problem import natural
+    from wristjax.inference.whittle import score_blocks
+    t, x, seg, _ = passive_case
+    prob = make_whittle_problem((t, x), wj.default_params(), segments=seg, variant="no_muscle",
+                                free=["k_p", "b_p", "drive_f0", "drive_half_width", "drive_rms", "gyro_noise"])
+    z = jnp.asarray(prob.z0) + 0.05
+    r, J = prob.res_jac(z)
+
+    def res(zz):
+        xx, _ = natural(zz, prob.spec)
+        return deviance_residuals(jnp.asarray(prob.I), prob.compiled["evaluate"](xx, *prob._args())[0])
+
+    np.testing.assert_allclose(np.asarray(r), np.asarray(res(z)), rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(J), np.asarray(jax.jacfwd(res)(z)), rtol=1e-8, atol=1e-10)
+    xv, _ = prob.natural(z)
+    E, L, _, _ = prob.evaluate(xv)
+    g = score_blocks(prob.I, np.asarray(E), np.asarray(L), prob.seg_index, prob.freq, 1.0)
+    _, grad = prob.value_and_grad(xv)
+    np.testing.assert_allclose(-g.sum(axis=0), np.asarray(grad), rtol=1e-8)

@@ -89,14 +89,18 @@ def uncertainty(r, J_z, dxdz, x, names, n_data, rcond):
     return dict(sigma2=sigma2, cov=cov, se=se, corr=corr, singular_values=rel, messages=messages)
 
 
-def hessian_uncertainty(H, grad, dxdz, names, rcond):
-    """Laplace covariance cov = H⁻¹ of a negative log-likelihood from its Hessian H (P, P) in natural units.
+def hessian_uncertainty(H, grad, dxdz, names, rcond, meat=None):
+    """Laplace covariance cov = H⁻¹ of a negative log-likelihood from its Hessian H (P, P) in natural units,
+    or with ``meat`` the sandwich (Godambe) covariance H⁻¹ M H⁻¹.
 
     Args:
-        H: exact Hessian ∂²ℓ/∂x² at the optimum (natural units x); grad: ∂ℓ/∂x (P,) there;
-        dxdz: (P,) dx/dz of the unconstrained coordinates (for the relative sensitivity check);
-        names: (P,); rcond: relative eigenvalue (of the diagonally scaled Hessian) below which a direction
-            counts as not identified.
+        H: Hessian ∂²ℓ/∂x² at the optimum (natural units x; exact, or the expected (Fisher) information);
+        grad: ∂ℓ/∂x (P,) there; dxdz: (P,) dx/dz of the unconstrained coordinates (for the relative
+            sensitivity check); names: (P,); rcond: relative eigenvalue (of the diagonally scaled Hessian)
+            below which a direction counts as not identified.
+        meat: None, or the variance M (P, P) of the score ∂ℓ/∂x (e.g. Σ_b g_b g_bᵀ over independent blocks
+            of the data, or its model expectation): then cov = H⁺ M H⁺ with H⁺ the same pseudo-inverse
+            (a likelihood whose terms are correlated or misspecified has Var(score) ≠ H).
 
     Returns:
         dict: ``cov`` (P, P), ``se`` (P,) (inf for parameters without effect or in unidentified
@@ -120,6 +124,9 @@ def hessian_uncertainty(H, grad, dxdz, names, rcond):
     bad = rel < rcond
     inv = np.where(bad, 0.0, 1.0 / np.where(bad, 1.0, w))
     cov = ((V * inv) @ V.T) / np.outer(d, d)
+    if meat is not None:
+        cov = cov @ np.asarray(meat, float) @ cov
+        cov = 0.5 * (cov + cov.T)
     se = np.sqrt(np.clip(np.diag(cov), 0, None))
     for k in np.flatnonzero(bad):
         v = V[:, k]

@@ -48,11 +48,20 @@ import numpy as np
 from ..linear import frequency_response, linearise
 from ..tremor.stochastic import TremorDrive, drive_psd
 
-__all__ = ["WHITTLE_BAND", "WhittleSegment", "periodogram", "model_rate_psd", "autocovariance_from_psd",
-           "expected_periodogram", "expected_welch", "deviance_residuals", "whittle_nll"]
+__all__ = ["WHITTLE_BAND", "EQ_OPTIONS", "WhittleSegment", "periodogram", "model_rate_psd", "autocovariance_from_psd",
+           "expected_periodogram", "expected_welch", "deviance_residuals", "deviance_slope", "whittle_nll",
+           "periodogram_covariance", "score_blocks"]
 
 #: default frequency band of the likelihood [Hz]
 WHITTLE_BAND = (1.0, 15.0)
+#: equilibrium options of every linearisation of the Whittle fit (:func:`wristjax.solve_equilibrium`).
+#: 8 Newton polish steps, not its default 3: measured (full model, FES off, seed 0 of
+#: benchmarks/whittle_coverage.py), with k_p <= 0.047 N·m/rad and F0 x1.5 three steps leave a net moment of
+#: 7e-11 to 4e-10 N·m (status still "converged", tol 1.5e-8), i.e. a rest-state rate residual of 2e-8 to
+#: 1.3e-7 rad/s², above the 1e-8 that :func:`wristjax.linear.linearise` accepts as ``ok``: the likelihood
+#: was NaN there, every LM step towards the optimum was rejected and the fit ran to its step limit.  Eight
+#: steps reach 1e-15 N·m at every point tried (the polish is a ``fori_loop``: no extra compile).
+EQ_OPTIONS = {"n_polish": 8}
 
 
 @dataclass(frozen=True)
@@ -111,7 +120,7 @@ def model_rate_psd(params, drive: TremorDrive, e_af, e_ae, frequencies, *, gyro_
         (the equilibrium converged and the linearisation is at rest).
     """
     f = jnp.asarray(frequencies)
-    lin = linearise(params, e_af, e_ae, variant=variant, u_h=u_h)
+    lin = linearise(params, e_af, e_ae, variant=variant, u_h=u_h, eq_options=EQ_OPTIONS)
     H = frequency_response(lin, f)["omega"]
     G = drive_psd(drive, f)
     S = jnp.abs(H) ** 2 * G
@@ -193,7 +202,79 @@ def deviance_residuals(I, E):
     return jnp.where(E > 0, jnp.where(small, ser, big), jnp.nan)
 
 
+def deviance_slope(I, E):
+    """Deviance residuals r (:func:`deviance_residuals`) and their slope ∂r/∂log Ī (both (K,)), exact
+    (forward mode through the guarded formula): the Jacobian of r is slope · ∂log Ī/∂x."""
+    I = jnp.asarray(I)
+    E = jnp.asarray(E)
+    return jax.jvp(lambda e: deviance_residuals(I, e), (E,), (E,))
+
+
 def whittle_nll(I, E):
     """Σ [log E + I / E] (the Whittle negative log-likelihood up to a constant)."""
     return jnp.sum(jnp.log(E) + I / E)
 
+
+
+def periodogram_covariance(c, n: int, bins, fs: float, noise_var=0.0):
+    """Exact covariance of the periodogram ordinates I_k, I_l of one N-sample Gaussian segment.
+
+    For a zero-mean stationary Gaussian series with autocovariance c(τ) (+ white noise σ²) the DFT
+    J_k = Σ_n x_n e^{-2πikn/N} is complex Gaussian with E[J_k J_l*] = A_kl = f_kᵀ Γ f_l* and
+    E[J_k J_l] = B_kl = f_kᵀ Γ f_l (Γ the N×N Toeplitz covariance, f_k = e^{-2πikn/N}), so (Isserlis)
+
+        Cov(I_k, I_l) = (2 / (fs N))² (|A_kl|² + |B_kl|²).
+
+    Its diagonal is Ī_k² (+|B_kk|², which vanishes away from f = 0 and fs/2); off the diagonal it is
+    the correlation of neighbouring bins that the Whittle likelihood ignores (largest across a narrow
+    peak seen by a short segment).  Γ f_k by a circulant embedding (FFT of length 2N): O(K N log N)
+    time and (K, N) memory, never N×N.  numpy (not differentiated: used at the optimum only).
+
+    Args:
+        c: autocovariance c(τ), τ = 0..n-1 (>= n,) [U²] of the rate without the white noise.
+        n: segment length N; bins: integer bin indices k (K,); fs: sampling rate [Hz];
+        noise_var: white-noise variance σ² [U²].
+
+    Returns:
+        (K, K) covariance [(U²/Hz)²].
+    """
+    c = np.asarray(c, float)[:n].copy()
+    c[0] += float(noise_var)
+    k = np.asarray(bins)
+    m = np.arange(n)
+    F = np.exp(-2j * np.pi * np.outer(m, k) / n)  # (N, K): the vectors f_k
+    col = np.concatenate([c, [0.0], c[:0:-1]])  # first column of the 2N circulant embedding of Γ
+    G = np.fft.ifft(np.fft.fft(col)[:, None] * np.fft.fft(F, n=2 * n, axis=0), axis=0)[:n]  # Γ f_k (N, K)
+    A = G.T @ F.conj()  # A_kl = (Γ f_k)ᵀ f_l*   (Γ real symmetric)
+    B = G.T @ F
+    return (2.0 / (fs * n)) ** 2 * (np.abs(A) ** 2 + np.abs(B) ** 2)
+
+
+def score_blocks(I, E, log_jac, seg_index, freq, block_hz):
+    """Per-block contributions to the Whittle score: g_b = Σ_{k in b} (I_k/Ī_k - 1) ∂log Ī_k/∂x (B, P).
+
+    The blocks are runs of adjacent bins of one segment ``block_hz`` wide (the segments are
+    independent; bins further apart than a peak width nearly so); the sum over blocks is minus the
+    gradient of the NLL (zero at the optimum).  Σ_b g_b g_bᵀ is the empirical "meat" of a sandwich
+    covariance.
+
+    Args:
+        I, E: measured and expected periodogram (K,); log_jac: ∂log Ī/∂x (K, P); seg_index: the segment
+        of each bin (K,); freq: bin frequencies (K,) [Hz]; block_hz: block width [Hz] (> 0; inf: one
+        block per segment).
+
+    Returns:
+        (B, P) array.
+    """
+    I, E, L = np.asarray(I, float), np.asarray(E, float), np.asarray(log_jac, float)
+    seg, f = np.asarray(seg_index), np.asarray(freq, float)
+    w = (I / E - 1.0)[:, None] * L
+    out = []
+    for s in np.unique(seg):
+        m = seg == s
+        fb = f[m]
+        blk = np.zeros(fb.size, int) if not np.isfinite(block_hz) else np.floor((fb - fb.min()) / block_hz).astype(int)
+        ws = w[m]
+        for b in np.unique(blk):
+            out.append(ws[blk == b].sum(axis=0))
+    return np.asarray(out)

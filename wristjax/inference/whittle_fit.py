@@ -37,8 +37,8 @@ from ..linear import frequency_response, linearise
 from ..tremor.stochastic import TremorDrive, drive_psd, fit_resonator_psd
 from . import lm
 from .problem import FreeParam, FreeSpace, apply_free, natural, parse_free
-from .whittle_result import WhittleResult, build_result
-from .whittle import (WHITTLE_BAND, WhittleSegment, autocovariance_from_psd, deviance_residuals,
+from .whittle_result import BLOCK_HZ, COVARIANCE_METHODS, WhittleResult, build_result
+from .whittle import (EQ_OPTIONS, WHITTLE_BAND, WhittleSegment, autocovariance_from_psd, deviance_slope,
                       expected_periodogram, periodogram, whittle_nll)
 
 __all__ = ["WHITTLE_FIELDS", "SCALE_SYMMETRY", "WhittleProblem", "WhittleResult", "make_whittle_problem",
@@ -239,32 +239,53 @@ class WhittleProblem(FreeSpace):
     def _args(self):
         return (jnp.asarray(self.I), self.params0, {k: jnp.asarray(v) for k, v in self.drive0.items()})
 
+    def evaluate(self, x):
+        """(Ī (K,), ∂log Ī/∂x (K, P), c (C, n_max), gyro noise) at natural x: one compiled call (the model's
+        linearisation is traced once per structure and serves the fit, its errors and its spectra)."""
+        return self.compiled["evaluate"](jnp.asarray(x), *self._args())
+
     def expected(self, x):
-        return self.compiled["expected"](jnp.asarray(x), *self._args())
+        return self.evaluate(x)[0]
 
     def nll(self, x):
-        return self.compiled["nll"](jnp.asarray(x), *self._args())
+        return whittle_nll(jnp.asarray(self.I), self.expected(x))
 
     def value_and_grad(self, x):
+        """(NLL, ∂NLL/∂x) by reverse mode (a separate compile: the benchmark's figure; the fit uses
+        :meth:`evaluate`, whose ∂ℓ/∂x = Σ_k (1 - I_k/Ī_k) ∂log Ī_k/∂x is the same)."""
         return self.compiled["value_and_grad"](jnp.asarray(x), *self._args())
 
     def hessian(self, x):
         return self.compiled["hessian"](jnp.asarray(x), *self._args())
 
+    def autocov(self, x):
+        """(c (C, n_max) autocovariance of each condition's noiseless rate [(rad/s)²], gyro noise)."""
+        _, _, c, noise = self.evaluate(x)
+        return c, noise
+
     def log_jacobian(self, x):
         """∂ log Ī / ∂x (K, P): the Fisher information is its Gram matrix."""
-        return self.compiled["log_jac"](jnp.asarray(x), *self._args())
+        return self.evaluate(x)[1]
+
+    def res_jac(self, z):
+        """Deviance residuals r (K,) and their Jacobian ∂r/∂z (K, P) from :meth:`evaluate` (chain rule:
+        ∂r/∂z = (∂r/∂log Ī) ∂log Ī/∂x dx/dz)."""
+        x, dxdz = natural(jnp.asarray(z), self.spec)
+        E, L, _, _ = self.evaluate(x)
+        r, slope = deviance_slope(jnp.asarray(self.I), E)
+        return r, slope[:, None] * L * dxdz[None, :]
 
     def residuals(self, z):
-        return self.compiled["residuals"](jnp.asarray(z), *self._args())
+        return self.res_jac(z)[0]
 
     def lm_step(self, state, opts):
-        """One Levenberg-Marquardt iteration on the deviance residuals (compiled once per structure)."""
+        """One Levenberg-Marquardt iteration on the deviance residuals: the residuals and Jacobian at the
+        trial point from :meth:`evaluate`, the LM algebra compiled once per (structure, options)."""
         key = ("lm", opts)
         if key not in self.compiled:
-            rj = self.compiled["res_jac_raw"]
-            self.compiled[key] = jax.jit(lambda st, I, p0, d0: lm.lm_update(lambda z: rj(z, I, p0, d0), st, opts))
-        return self.compiled[key](state, *self._args())
+            self.compiled[key] = jax.jit(lambda st, r, J: lm.lm_update(lambda z: (r, J), st, opts))
+        r, J = self.res_jac(state.z_try)
+        return self.compiled[key](state, r, J)
 
 
 _COMPILED: dict = {}
@@ -279,30 +300,37 @@ def _compiled(spec, C, seg_cond, seg_shapes, fs, n_grid, n_max, variant, u_h):
         return _COMPILED[key]
     fgrid = np.linspace(0.0, fs / 2, n_grid + 1)
 
-    def expected(xv, I, p0, d0):
+    def autocov(xv, I, p0, d0):
+        """(autocovariance (C, n_max) of each condition's rate without noise, gyro noise, all ok)."""
         p, d = apply_free(xv, spec, p0, d0)
         drv = TremorDrive(d["drive_f0"], d["drive_half_width"], d["drive_rms"])
-        lin = linearise(p, C[:, 0], C[:, 1], variant=variant, u_h=u_h)
+        lin = linearise(p, C[:, 0], C[:, 1], variant=variant, u_h=u_h, eq_options=EQ_OPTIONS)
         H = frequency_response(lin, jnp.asarray(fgrid))["omega"]
         S = jnp.abs(H) ** 2 * drive_psd(drv, jnp.asarray(fgrid))
-        c = autocovariance_from_psd(S, fs, n_max)
-        E = jnp.concatenate([expected_periodogram(c[ci], n, k, fs, d["gyro_noise"] ** 2)
+        return autocovariance_from_psd(S, fs, n_max), d["gyro_noise"], jnp.all(lin.ok)
+
+    def periodograms(c, noise, ok):
+        E = jnp.concatenate([expected_periodogram(c[ci], n, k, fs, noise ** 2)
                              for ci, (n, k) in zip(seg_cond, seg_shapes, strict=True)])
-        return jnp.where(jnp.all(lin.ok), E, jnp.nan)
+        return jnp.where(ok, E, jnp.nan)
+
+    def expected(xv, I, p0, d0):
+        return periodograms(*autocov(xv, I, p0, d0))
 
     def nll(xv, I, p0, d0):
         return whittle_nll(I, expected(xv, I, p0, d0))
 
-    def residuals(z, I, p0, d0):
-        xv, _ = natural(z, spec)
-        return deviance_residuals(I, expected(xv, I, p0, d0))
+    def evaluate(xv, I, p0, d0):
+        def log_e(xv):
+            c, noise, ok = autocov(xv, I, p0, d0)
+            E = periodograms(c, noise, ok)
+            return jnp.log(E), (E, c, noise)
 
-    def res_jac(z, I, p0, d0):
-        return residuals(z, I, p0, d0), jax.jacfwd(residuals)(z, I, p0, d0)
+        L, (E, c, noise) = jax.jacfwd(log_e, has_aux=True)(xv)
+        return E, L, c, noise
 
-    fns = dict(expected=jax.jit(expected), nll=jax.jit(nll), value_and_grad=jax.jit(jax.value_and_grad(nll)),
-               hessian=jax.jit(jax.hessian(nll)), residuals=jax.jit(residuals), res_jac_raw=res_jac,
-               log_jac=jax.jit(jax.jacfwd(lambda xv, I, p0, d0: jnp.log(expected(xv, I, p0, d0)))))
+    fns = dict(evaluate=jax.jit(evaluate), value_and_grad=jax.jit(jax.value_and_grad(nll)),
+               hessian=jax.jit(jax.hessian(nll)))
     _COMPILED[key] = fns
     return fns
 
@@ -423,7 +451,8 @@ def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None
                 band=WHITTLE_BAND, skip: float = SKIP_S, variant: str = "full", u_h=None, n_grid: int = 4096,
                 peak_band=(3.0, 8.0), n_steps: int = 60, max_step: float = 0.5, se_tol: float = 0.01,
                 ftol: float = 1e-10,
-                rcond: float = 1e-6, progress=None, problem: WhittleProblem | None = None):
+                rcond: float = 1e-6, covariance: str = "sandwich", hessian: bool = False, block_hz: float = BLOCK_HZ,
+                progress=None, problem: WhittleProblem | None = None):
     """Fit model parameters and an unknown stochastic tremor drive by the Whittle likelihood.
 
     Args:
@@ -459,13 +488,17 @@ def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None
         ValueError: bad data / segments / names (e.g. freeing J, F0, k_p, b_p and drive_rms together, or
             a gyroscope bias).
     """
+    if not (isinstance(n_steps, int) and n_steps >= 1):
+        raise ValueError(f"n_steps must be an int >= 1, got {n_steps!r}")
+    if covariance not in COVARIANCE_METHODS:
+        raise ValueError(f"covariance must be one of {COVARIANCE_METHODS}, got {covariance!r}")
+    if not block_hz > 0:
+        raise ValueError(f"block_hz must be > 0 Hz, got {block_hz!r}")
     t0 = time.time()
     log = reporter(progress)
     prob = problem or make_whittle_problem(data, params0, segments=segments, free=free, start=start,
                                            bounds=bounds, band=band, skip=skip, variant=variant, u_h=u_h,
                                            n_grid=n_grid, peak_band=peak_band)
-    if not (isinstance(n_steps, int) and n_steps >= 1):
-        raise ValueError(f"n_steps must be an int >= 1, got {n_steps!r}")
     capped = tuple(fp.transform != "identity" for fp in prob.spec)
     opts = lm.LMOptions(n_data=int(prob.I.size), max_step=float(max_step), capped=capped, se_tol=float(se_tol),
                         ftol=float(ftol))
@@ -490,4 +523,5 @@ def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None
     if status == "diverged":
         warnings.warn(f"fit_whittle: {message}; kept the best point", RuntimeWarning, stacklevel=2)
     return build_result(prob, np.asarray(state.best_z), status=status, message=message, history=np.array(hist),
-                        t_start=t0, t_first_step=t_first, rcond=rcond)
+                        t_start=t0, t_first_step=t_first, rcond=rcond, covariance=covariance, hessian=hessian,
+                        block_hz=block_hz)

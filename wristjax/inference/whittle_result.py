@@ -14,9 +14,11 @@ from ..tremor.stochastic import TremorDrive
 from .uncertainty import IdentifiabilityWarning, hessian_uncertainty
 from .result import parameter_table
 from ..signal import frame_spectra, spectral_peak
-from .whittle import autocovariance_from_psd, expected_welch, model_rate_psd
+from .whittle import (autocovariance_from_psd, expected_welch, model_rate_psd, periodogram_covariance,
+                      score_blocks)
 
-__all__ = ["WhittleResult", "build_result", "spectrum_check"]
+__all__ = ["WhittleResult", "build_result", "covariances", "model_meat", "spectrum_check", "COVARIANCE_METHODS",
+           "BLOCK_HZ"]
 
 
 @dataclass
@@ -158,38 +160,86 @@ def _assumptions(prob) -> list:
     return out
 
 
-def build_result(prob, z_best, *, status, message, history, t_start, t_first_step, rcond) -> WhittleResult:
-    """Uncertainty (exact Hessian and Fisher), spectra and assumptions at the best point."""
+#: covariance methods of :func:`wristjax.fit_whittle` (``covariance=``; :func:`build_result`)
+COVARIANCE_METHODS = ("sandwich", "model_sandwich", "fisher", "hessian")
+#: width [Hz] of the blocks of adjacent bins whose score contributions the sandwich treats as independent
+BLOCK_HZ = 1.0
+
+
+def model_meat(prob, x, L, E):
+    """Var(score) of the Whittle NLL under the fitted Gaussian model, bins correlated as they are:
+    Σ_segments L_sᵀ W C_s W L_s, C_s the exact periodogram covariance
+    (:func:`~wristjax.inference.whittle.periodogram_covariance`), W = diag(1/Ī) (P, P)."""
+    c, noise = prob.autocov(jnp.asarray(x))
+    c = np.asarray(c)
+    M = np.zeros((L.shape[1],) * 2)
+    for i, (n, ci) in enumerate(zip(prob.seg_n, prob.seg_condition, strict=True)):
+        m = prob.seg_index == i
+        bins = np.rint(prob.freq[m] * n / prob.fs).astype(int)
+        Cs = periodogram_covariance(c[ci], n, bins, prob.fs, float(noise) ** 2)
+        WL = L[m] / E[m][:, None]
+        M += WL.T @ Cs @ WL
+    return M
+
+
+def covariances(prob, x, dxdz, grad, L, E, H=None, *, rcond, block_hz=BLOCK_HZ) -> dict:
+    """Every covariance of the fit at x (natural units), each as :func:`hessian_uncertainty`'s dict.
+
+    * ``fisher``: F⁻¹, F = Σ_k ∂log Ī_k ∂log Ī_kᵀ (the expected Hessian; bins independent);
+    * ``sandwich``: F⁻¹ (Σ_b g_b g_bᵀ) F⁻¹, g_b the score of block b of adjacent bins ``block_hz`` wide
+      of one segment (:func:`~wristjax.inference.whittle.score_blocks`): empirical, so it sees both the
+      correlation of neighbouring bins and a misspecified model;
+    * ``model_sandwich``: F⁻¹ M F⁻¹, M the score's variance under the fitted Gaussian model with the
+      exact bin covariance (:func:`model_meat`): the bin correlation only;
+    * ``hessian`` (when H is given): H⁻¹ (Laplace, the exact Hessian of the NLL).
+    """
+    F = L.T @ L
+    g = score_blocks(prob.I, E, L, prob.seg_index, prob.freq, block_hz)
+    out = dict(fisher=hessian_uncertainty(F, grad, dxdz, prob.names, rcond),
+               sandwich=hessian_uncertainty(F, grad, dxdz, prob.names, rcond, meat=g.T @ g),
+               model_sandwich=hessian_uncertainty(F, grad, dxdz, prob.names, rcond, meat=model_meat(prob, x, L, E)))
+    if H is not None:
+        out["hessian"] = hessian_uncertainty(H, grad, dxdz, prob.names, rcond)
+    out["n_blocks"] = int(g.shape[0])
+    return out
+
+
+def build_result(prob, z_best, *, status, message, history, t_start, t_first_step, rcond,
+                 covariance="sandwich", hessian=False, block_hz=BLOCK_HZ) -> WhittleResult:
+    """Uncertainty (:func:`covariances`; ``covariance`` picks ``stderr``/``cov``), spectra and assumptions at
+    the best point.  The exact Hessian is computed only for ``covariance="hessian"`` or ``hessian=True``
+    (its compile is the most expensive piece of a full-model fit)."""
+    if covariance not in COVARIANCE_METHODS:
+        raise ValueError(f"covariance must be one of {COVARIANCE_METHODS}, got {covariance!r}")
     x_best, dxdz = prob.natural(z_best)
     xj = jnp.asarray(x_best)
-    nll, g = prob.value_and_grad(xj)
-    H = np.asarray(prob.hessian(xj))
-    unc = hessian_uncertainty(H, np.asarray(g), dxdz, prob.names, rcond)
-    L = np.asarray(prob.log_jacobian(xj))
-    F = L.T @ L
-    try:
-        se_f = np.sqrt(np.clip(np.diag(np.linalg.inv(F)), 0, None))
-    except np.linalg.LinAlgError:
-        se_f = np.full(len(prob.names), np.inf)
-    se_f = np.where(unc["zero"], np.inf, se_f)
+    E, L, _, _ = (np.asarray(v) for v in prob.evaluate(xj))
+    nll = float(np.sum(np.log(E) + prob.I / E))
+    g = np.sum((1.0 - prob.I / E)[:, None] * L, axis=0)  # ∂ℓ/∂x = Σ_k (1 - I_k/Ī_k) ∂log Ī_k/∂x
+    H = np.asarray(prob.hessian(xj)) if (hessian or covariance == "hessian") else None
+    covs = covariances(prob, x_best, dxdz, np.asarray(g), L, E, H, rcond=rcond, block_hz=block_hz)
+    unc = covs[covariance]
     if unc["messages"]:
         warnings.warn("wristjax.fit_whittle: poorly identified parameters: " + " | ".join(unc["messages"]),
                       IdentifiabilityWarning, stacklevel=3)
     x0 = np.array([fp.start for fp in prob.spec])
     nll0 = float(prob.nll(x0))
     params, drive, noise = prob.unpack(x_best)
-    E = np.asarray(prob.expected(xj))
+    extra = dict(unpack=prob.unpack, covariance_method=covariance, block_hz=float(block_hz),
+                 n_blocks=covs["n_blocks"],
+                 stderr_by_method={k: v["se"] for k, v in covs.items() if isinstance(v, dict)},
+                 cov_by_method={k: v["cov"] for k, v in covs.items() if isinstance(v, dict)})
+    if H is not None:
+        extra["hessian_asymmetry"] = float(np.max(np.abs(H - H.T)) / max(np.max(np.abs(H)), 1e-300))
     return WhittleResult(params=params, drive=drive, gyro_noise=noise, names=prob.names,
                          units=[fp.unit for fp in prob.spec], start=x0, estimates=np.asarray(x_best),
-                         stderr=unc["se"], cov=unc["cov"], corr=unc["corr"], stderr_fisher=se_f, hessian=H,
-                         gradient=np.asarray(g), nll=float(nll), nll_start=nll0, unidentifiable=unc["messages"],
-                         assumptions=_assumptions(prob), segments=list(prob.segments), band=prob.band, fs=prob.fs,
-                         freq=prob.freq, periodogram=prob.I, expected=E, seg_index=prob.seg_index, status=status,
-                         message=message, n_steps=int(len(history)), loss_history=history,
-                         wall_time=time.time() - t_start, first_step_time=float(t_first_step or 0.0),
-                         variant=prob.variant, u_h=prob.u_h,
-                         extra=dict(unpack=prob.unpack,
-                                    hessian_asymmetry=float(np.max(np.abs(H - H.T)) / max(np.max(np.abs(H)), 1e-300))))
+                         stderr=unc["se"], cov=unc["cov"], corr=unc["corr"], stderr_fisher=covs["fisher"]["se"],
+                         hessian=H, gradient=np.asarray(g), nll=float(nll), nll_start=nll0,
+                         unidentifiable=unc["messages"], assumptions=_assumptions(prob), segments=list(prob.segments),
+                         band=prob.band, fs=prob.fs, freq=prob.freq, periodogram=prob.I, expected=E,
+                         seg_index=prob.seg_index, status=status, message=message, n_steps=int(len(history)),
+                         loss_history=history, wall_time=time.time() - t_start,
+                         first_step_time=float(t_first_step or 0.0), variant=prob.variant, u_h=prob.u_h, extra=extra)
 
 
 def spectrum_check(result: WhittleResult, t, rate, *, segments=None, segment_s: float = 8.0,
