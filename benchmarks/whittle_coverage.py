@@ -163,9 +163,10 @@ def markdown(summary, sin_summary, meta):
                          f"{100 * s['rms_rel_error']:.2f} % |")
     by = meta.get("summary_by_method") or {}
     if by:
-        lines += ["", "Every covariance method on the same fits (inside 2 s.e. / mean error in s.e.); `sandwich`: "
-                  "F⁻¹ (Σ_b g_b g_bᵀ) F⁻¹ over blocks of adjacent bins 1 Hz wide; `model_sandwich`: F⁻¹ M F⁻¹ with the "
-                  "exact Gaussian bin covariance; `fisher`: F⁻¹; `hessian`: H⁻¹ (Laplace):", "",
+        lines += ["", "Every covariance method on the same fits (inside 2 s.e. / mean error in s.e.); `sandwich` (the "
+                  "default): F⁻¹ M F⁻¹ with the exact Gaussian covariance of the periodogram bins; `block_sandwich`: "
+                  "F⁻¹ (Σ_b g_b g_bᵀ) F⁻¹ over blocks of adjacent bins 1 Hz wide; `fisher`: F⁻¹; `hessian`: H⁻¹ "
+                  "(Laplace):", "",
                   "| parameter | " + " | ".join(by) + " |", "|---|" + "---|" * len(by)]
         for n in summary:
             cells = [f"{100 * by[m][n]['coverage_2se']:.0f} % / {by[m][n]['mean_error_se']:+.2f}" for m in by]
@@ -212,6 +213,23 @@ def main(n_seeds=20, variant=VARIANT, hessian=True):
     sfx = "" if variant == VARIANT else f"_{variant}"
     (OUT / f"whittle_coverage{sfx}.json").write_text(json.dumps(dict(meta=meta, summary=summary, rows=rows), indent=1))
     report(sfx)
+
+
+def partial(variant="full"):
+    """Coverage tables of the seeds a stopped study wrote to ``whittle_coverage_<variant>_rows.json``
+    (printed, and written to ``whittle_coverage_<variant>_partial.md``)."""
+    sfx = "" if variant == VARIANT else f"_{variant}"
+    rows = json.loads((OUT / f"whittle_coverage{sfx}_rows.json").read_text())
+    names = REPORT + ["gyro_noise"]
+    by = {m: summarise(rows, names, m) for m in rows[0]["k_p"]["z_by_method"]}
+    w = [r["wall_s"] for r in rows]
+    meta = dict(n_seeds=len(rows), summary_by_method=by,
+                setup=f"{variant} model, the first {len(rows)} seeds of the study (stopped); as whittle_coverage.md",
+                timing=f"fit wall time per seed median {np.median(w):.0f} s (first {w[0]:.0f} s incl. compile); "
+                       f"statuses {sorted({r['status'] for r in rows})}, LM steps {[r['n_steps'] for r in rows]}")
+    md = markdown(summarise(rows, names), {}, meta)
+    (OUT / f"whittle_coverage{sfx}_partial.md").write_text(md)
+    print(md)
 
 
 def diagnose(kind, n_seeds=20, scale=1.0, skip=2.0):
@@ -273,7 +291,9 @@ if __name__ == "__main__":
                  float(a[3]) if len(a) > 3 else 2.0)
     elif sys.argv[1:2] == ["report"]:
         report()
-    elif sys.argv[1:2] == ["full"]:
-        main(int(sys.argv[2]) if len(sys.argv) > 2 else 10, "full")
+    elif sys.argv[1:2] == ["full"]:  # no exact Hessian: its compile alone took 256 s on this CPU
+        main(int(sys.argv[2]) if len(sys.argv) > 2 else 20, "full", hessian=False)
+    elif sys.argv[1:2] == ["partial"]:  # the seeds a stopped study finished (its _rows.json)
+        partial(sys.argv[2] if len(sys.argv) > 2 else "full")
     else:
         main(*(int(a) for a in sys.argv[1:2]))

@@ -33,6 +33,7 @@ use_exact_cpu_fusions()  # before JAX starts its backend (wristjax.backend)
 
 
 import wristjax as wj  # noqa: E402
+from wristjax.inference.whittle_fit import dominant_episodes  # noqa: E402
 from wristjax.plotting import plot_whittle_spectrum  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -49,8 +50,8 @@ def main(variant="full", max_offset=0.75):
     eps = wj.detect_episodes(imu.t, imu.rate)
     imu = imu.with_axis("pca", spans=[(e.t_start_s, e.t_end_s) for e in eps.episodes])
     eps = wj.detect_episodes(imu.t, imu.rate)
-    med = eps.distribution["median_hz"]
-    keep = [e for e in eps.episodes if abs(e.peak_frequency_hz - med) <= max_offset]
+    keep, used = dominant_episodes(eps, max_offset_hz=max_offset)
+    med = used["median_frame_peak_hz"]
     segs = wj.episode_segments(keep)
     with warnings.catch_warnings(record=True) as w:
         warnings.simplefilter("always")
@@ -63,14 +64,15 @@ def main(variant="full", max_offset=0.75):
                episodes=[dict(t_start_s=e.t_start_s, t_end_s=e.t_end_s, peak_frequency_hz=e.peak_frequency_hz,
                               rms_rad_s=e.rms_rad_s) for e in eps.episodes],
                median_frame_peak_hz=med, max_offset_hz=max_offset, band_hz=list(BAND),
-               used=[dict(t_start_s=s.t_start, t_end_s=s.t_end) for s in segs],
+               used=[dict(t_start_s=s.t_start, t_end_s=s.t_end) for s in segs], selection=used,
                n_segments=len(segs), fit=res.to_dict(), table=res.table(),
                peak_measured_hz=chk["peak_measured_hz"], peak_model_hz=chk["peak_model_hz"],
                peak_difference_hz=chk["peak_model_hz"] - chk["peak_measured_hz"],
                band_power_measured=chk["band_power_measured"], band_power_model=chk["band_power_model"],
                band_power_ratio=chk["band_power_ratio"], welch_segment_s=chk["segment_s"],
                warnings=[str(x.message) for x in w], wall_s=time.time() - t0, fit_wall_s=res.wall_time,
-               first_step_s=res.first_step_time)
+               first_step_s=res.first_step_time, stderr_by_method={k: dict(zip(res.names, map(float, v)))
+                                                                   for k, v in res.extra["stderr_by_method"].items()})
     (OUT / f"whittle_real_trace_{variant}.json").write_text(json.dumps(out, indent=1, default=float))
     print(res.summary())
     print(res.table())

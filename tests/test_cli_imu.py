@@ -82,9 +82,13 @@ def test_prescribe_summary(trace, tmp_path):
     assert len(s["episodes"]) == 2
     for e in s["episodes"]:
         assert {"t_start_s", "t_end_s", "peak_frequency_hz", "rms_rad_s"} <= set(e)
-    for name in ("f0", "half_width", "rms"):
-        assert {"estimate", "stderr"} <= set(s["fit"][name])
-    assert s["fit"]["f0"]["estimate"] == pytest.approx(F_TREMOR, abs=0.1)
+    for name in ("drive_f0", "drive_half_width", "drive_rms", "gyro_noise"):
+        assert {"estimate", "stderr", "unit"} <= set(s["fit"][name])
+        assert math.isfinite(s["fit"][name]["stderr"]) and s["fit"][name]["stderr"] > 0
+    assert s["fit"]["drive_f0"]["estimate"] == pytest.approx(F_TREMOR, abs=0.1)
+    # both episodes share the peak: both fitted, none excluded; the spectrum check is reported
+    assert len(s["episodes_used"]["used"]) == 2 and s["episodes_used"]["excluded"] == []
+    assert {"peak_measured_hz", "peak_model_hz", "band_power_ratio"} <= set(s["spectrum_check"])
     p = s["prescription"]
     assert {"target_reduction", "u_c0", "e_af", "e_ae", "predicted_reduction", "predicted_reduction_interval",
             "pulse_amplitude_a"} <= set(p)
@@ -92,7 +96,8 @@ def test_prescribe_summary(trace, tmp_path):
     assert lo <= p["predicted_reduction"] <= hi
     assert p["predicted_reduction"] >= p["target_reduction"] or p["warnings"]
     assert all(isinstance(a, str) for a in s["assumptions"])
-    assert any("spectral-moment" in a for a in s["assumptions"])
+    assert any("Whittle likelihood" in a for a in s["assumptions"])
+    assert any("no FES condition" in a for a in s["assumptions"])
     for fig in s["figures"]:
         assert (out / fig).stat().st_size > 0
 

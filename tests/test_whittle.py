@@ -122,12 +122,12 @@ def test_single_seed_recovery_on_the_passive_joint(passive_case):
         assert np.isfinite(s) and s > 0
         assert abs(e - truth[n]) <= 3 * s, (n, e, s, truth[n])
     by = res.extra["stderr_by_method"]
-    assert set(by) == {"sandwich", "model_sandwich", "fisher", "hessian"}
+    assert set(by) == {"sandwich", "block_sandwich", "fisher", "hessian"}
     np.testing.assert_array_equal(res.stderr, by[res.extra["covariance_method"]])
-    for m in ("hessian", "model_sandwich"):
+    for m in ("hessian", "sandwich"):
         np.testing.assert_allclose(by[m], res.stderr_fisher, rtol=0.3, err_msg=m)
     # the empirical meat comes from one realisation's 1-Hz blocks (14 here): noisy, same order
-    ratio = by["sandwich"] / res.stderr_fisher
+    ratio = by["block_sandwich"] / res.stderr_fisher
     assert np.all((ratio > 1 / 3) & (ratio < 3)), ratio
     assert any("J held" in a for a in res.assumptions)
     assert any("no FES condition" in a for a in res.assumptions)

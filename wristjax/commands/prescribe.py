@@ -22,8 +22,11 @@ from ..data import load_recording
 from ..data.recordings import FORMAT
 from ..impedance import impedance_at
 from ..inference import fit
+from ..inference.whittle import WhittleSegment
+from ..inference.whittle_fit import DEFAULT_FREE_NO_FES, DOMINANT_OFFSET_HZ, dominant_episodes, fit_whittle
+from ..inference.whittle_result import COVARIANCE_METHODS, spectrum_check
 from ..io import save_figure, write_json
-from ..plotting import plot_episodes, pyplot
+from ..plotting import plot_episodes, plot_whittle_spectrum, pyplot
 from ..prescription import drive_from_episodes, prescribe
 from ..signal import welch_psd
 from ..tremor.stochastic import drive_psd
@@ -32,6 +35,12 @@ from .imu import add_imu_options, axis_summary, episodes_from_args, load_imu_fro
 
 #: model handles given a relative prior standard error when nothing was fitted (``--prior-se``)
 PRIOR_HANDLES = ("F0", "k_p", "b_p")
+#: band [Hz] of the Whittle drive fit on a trace's episodes: the episodes keep voluntary-movement power below
+#: 3 Hz (the detector asks only that half the power be in 3-8 Hz), which a tremor drive does not model; above
+#: 12 Hz there is only the gyroscope floor (benchmarks/whittle_real_trace.py)
+WHITTLE_BAND_HZ = (3.0, 12.0)
+#: shortest episode [s] used as a Whittle segment (a few periodogram bins per Hz)
+MIN_SEGMENT_S = 2.0
 
 
 def register(sub) -> None:
@@ -61,6 +70,11 @@ def register(sub) -> None:
     p.add_argument("--n-samples", type=int, default=32, help="parameter draws of the band (default: %(default)s)")
     p.add_argument("--n-u", type=int, default=31, help="points along C0 (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="seed of the parameter draws (default: %(default)s)")
+    p.add_argument("--max-peak-offset", type=float, default=DOMINANT_OFFSET_HZ, help="episodes whose peak lies "
+                   "further than this from the median frame peak [Hz] are another tremor state and not fitted "
+                   "(default: %(default)s)")
+    p.add_argument("--covariance", default="sandwich", choices=list(COVARIANCE_METHODS), help="standard errors of "
+                   "the Whittle drive fit (default: %(default)s; see wristjax.fit_whittle)")
     add_imu_options(p)
     p.set_defaults(func=run)
 
@@ -94,13 +108,40 @@ def read_trace(path: Path, args) -> dict:
                              "sign is arbitrary (a watch cannot tell flexion from extension)"])
 
 
-def identify(params, trace: dict, episodes, args) -> dict:
-    """The patient's model, tremor drive and covariance (the stand-in until the Whittle fit is merged).
+def _episode_condition(trace, e):
+    """(e_af, e_ae) of an episode, or None where the FES changes inside it (a recording's excitation columns;
+    a raw IMU trace has no FES)."""
+    rec = trace["recording"]
+    if rec is None:
+        return 0.0, 0.0
+    t = np.asarray(rec.t)
+    m = (t >= e.t_start_s) & (t < e.t_end_s)
+    if any(k.startswith("amplitude_") and np.any(np.asarray(v)[m] > 0) for k, v in rec.stim.items()):
+        return None
+    vals = []
+    for k in ("excitation_flexor", "excitation_extensor"):
+        v = np.asarray(rec.stim.get(k, np.zeros_like(t)), float)[m]
+        if v.size and np.ptp(v) > 0:
+            return None
+        vals.append(float(v[0]) if v.size else 0.0)
+    return tuple(vals)
 
-    The drive is the spectral-moment estimate :func:`wristjax.prescription.drive_from_episodes`;
-    with ``--free`` on a recording the model is first fitted (sinusoid fit, its covariance used).
+
+def identify(params, trace: dict, episodes, args) -> dict:
+    """The patient's model, tremor drive and covariance.
+
+    Without ``--free``: the Whittle fit (:func:`wristjax.fit_whittle`) of the drive's f0, half-width, rms
+    and the gyroscope noise on the episodes of the dominant tremor state
+    (:func:`wristjax.inference.whittle_fit.dominant_episodes`: peak within ``--max-peak-offset`` of the
+    median frame peak), each episode one segment, J and the muscles held (what a trace with no FES
+    condition can identify), likelihood band :data:`WHITTLE_BAND_HZ`; its covariance (``--covariance``)
+    feeds the prescription's band, with the ``--prior-se`` prior on F0, k_p, b_p (block-diagonal: they are
+    not identified).  With ``--free`` on a recording: the sinusoid fit (LM) and its covariance.
+
     Returns dict: ``params``, ``drive``, ``covariance`` (names/estimates/cov or None), ``fit``
-    ({name: {estimate, stderr}}), ``assumptions`` (list of str).
+    ({name: {estimate, stderr, unit}}), ``assumptions`` (list of str), ``whittle`` (the
+    :class:`~wristjax.inference.whittle_result.WhittleResult` or None), ``episodes_used`` (info of
+    :func:`dominant_episodes`, or None), ``segments``.
     """
     notes, table, cov = [], {}, None
     if args.free and trace["recording"] is not None:
@@ -111,32 +152,57 @@ def identify(params, trace: dict, episodes, args) -> dict:
                       for n, e, s, u in zip(res.names, res.estimates, res.stderr, res.units, strict=True)})
         notes.append(f"model fitted to the recording (sinusoid fit, LM, {res.status}, loss {res.loss:.4g}); free: "
                      f"{', '.join(res.names)}; the other parameters are the given ones")
-    elif args.free:
+        drive, info = drive_from_episodes(params, episodes, band=_band_of(episodes), variant=args.variant)
+        notes.append(f"tremor drive by a spectral-moment estimate from the episodes (wristjax.prescription."
+                     f"drive_from_episodes): f0 {info['peak_frequency_hz']:.3f} Hz, half-width "
+                     f"{info['half_width_hz']:.3f} Hz; not a likelihood fit")
+        return dict(params=params, drive=drive, covariance=cov, fit=table, assumptions=notes, whittle=None,
+                    episodes_used=None, segments=None)
+    if args.free:
         raise ValueError("--free: a raw IMU trace has no FES condition; the model cannot be fitted from it "
                          "(only the drive is estimated)")
+    kept, info = dominant_episodes(episodes, max_offset_hz=args.max_peak_offset)
+    segs, skipped = [], []
+    for e, row in zip(kept, info["used"], strict=True):
+        cond = _episode_condition(trace, e)
+        if cond is None:
+            skipped.append(row["index"])
+        elif e.t_end_s - e.t_start_s >= MIN_SEGMENT_S:
+            segs.append(WhittleSegment(e.t_start_s, e.t_end_s, cond[0], cond[1], f"episode {row['index']}"))
+    if not segs:
+        raise ValueError(f"tremor episodes: no episode of the dominant state lasts >= {MIN_SEGMENT_S} s at a "
+                         "constant condition (FES constant inside it); nothing to fit the drive to")
+    res = fit_whittle((trace["t"], trace["rate"]), params, segments=segs, free=list(DEFAULT_FREE_NO_FES),
+                      band=WHITTLE_BAND_HZ, variant=args.variant, covariance=args.covariance, progress=progress)
+    if res.status not in ("converged", "stalled"):
+        notes.append(f"WARNING: the Whittle fit ended '{res.status}' ({res.message}); the best point is used")
+    table.update(res.to_dict()["fit"])
+    notes.append(f"tremor drive by the Whittle likelihood (wristjax.fit_whittle, {res.status}) over "
+                 f"{WHITTLE_BAND_HZ[0]:g}-{WHITTLE_BAND_HZ[1]:g} Hz on {len(segs)} episode(s) of the dominant tremor "
+                 f"state (peak within {info['max_offset_hz']:g} Hz of the median frame peak "
+                 f"{info['median_frame_peak_hz']:.2f} Hz); excluded: {len(info['excluded'])} episode(s) of other "
+                 f"peaks" + (f" and {len(skipped)} with FES changing inside" if skipped else "")
+                 + f"; free: {', '.join(res.names)}; standard errors: {res.extra['covariance_method']} covariance")
+    notes.append("no FES condition in the trace: J, F0, k_p, b_p, tendon and reflex are the given (default) "
+                 "ones (the data give only |H_w|^2 G at the rest operating point; J, the F0 scales, k_p, b_p and "
+                 "the drive rms scale together); the drive estimates are conditional on them")
+    notes.append(f"likelihood band {WHITTLE_BAND_HZ[0]:g}-{WHITTLE_BAND_HZ[1]:g} Hz: the episodes keep "
+                 "voluntary-movement power below 3 Hz, which a tremor drive does not model")
+    cov = dict(names=list(res.names), estimates=np.asarray(res.estimates), cov=np.asarray(res.cov))
+    if args.prior_se > 0:
+        est = [1.0, float(params.joint.k_p), float(params.joint.b_p)]
+        names = list(PRIOR_HANDLES) + cov["names"]
+        full = np.zeros((len(names),) * 2)
+        full[:3, :3] = np.diag(np.square([args.prior_se * abs(v) for v in est]))
+        full[3:, 3:] = cov["cov"]
+        cov = dict(names=names, estimates=np.concatenate([est, cov["estimates"]]), cov=full)
+        notes.append(f"uncertainty band: the Whittle covariance of the drive and a prior relative s.e. of "
+                     f"{args.prior_se:g} on {', '.join(PRIOR_HANDLES)} (population spread, assumed; not measured; "
+                     "independent of the drive's errors)")
     else:
-        notes.append("muscle and joint parameters are the given (default) ones: a trace without an FES condition "
-                     "cannot identify them (J, the F0 scales, k_p, b_p and the drive's rms scale together)")
-    drive, info = drive_from_episodes(params, episodes, band=_band_of(episodes), variant=args.variant)
-    notes.append(f"tremor drive by a spectral-moment estimate from the episodes (wristjax.prescription."
-                 f"drive_from_episodes): f0 = the rate's peak {info['peak_frequency_hz']:.3f} Hz, half-width = half "
-                 f"the rate's half-power band {info['half_width_hz']:.3f} Hz, rms such that the unstimulated model's "
-                 f"linear response gives the measured tremor-band rate rms {info['rate_rms_rad_s']:.4g} rad/s; not "
-                 "a likelihood fit")
-    eps = [e for e in episodes.episodes if np.isfinite(e.peak_frequency_hz)]
-    for name, vals, unit in (("f0", [e.peak_frequency_hz for e in eps], "Hz"),
-                             ("half_width", [0.5 * e.bandwidth_hz for e in eps], "Hz")):
-        se = float(np.std(vals, ddof=1) / np.sqrt(len(vals))) if len(vals) >= 2 else None
-        table[name] = dict(estimate=float(getattr(drive, name)), stderr=se, unit=unit)
-    table["rms"] = dict(estimate=float(drive.rms), stderr=None, unit="N m")
-    if cov is None and args.prior_se > 0:
-        names = list(PRIOR_HANDLES) + [n for n in ("f0", "half_width") if table[n]["stderr"]]
-        est = [1.0, float(params.joint.k_p), float(params.joint.b_p)] + [table[n]["estimate"] for n in names[3:]]
-        se = [args.prior_se * abs(v) for v in est[:3]] + [table[n]["stderr"] for n in names[3:]]
-        cov = dict(names=names, estimates=np.asarray(est), cov=np.diag(np.square(se)))
-        notes.append(f"uncertainty band: a prior relative s.e. of {args.prior_se:g} on {', '.join(PRIOR_HANDLES)} "
-                     "(population spread, assumed; not measured) and the episodes' spread of f0 / half-width")
-    return dict(params=params, drive=drive, covariance=cov, fit=table, assumptions=notes, drive_info=info)
+        notes.append("uncertainty band: the Whittle covariance of the drive only (the muscles held exactly)")
+    return dict(params=res.params, drive=res.drive, covariance=cov, fit=table, assumptions=notes, whittle=res,
+                episodes_used=info, segments=segs)
 
 
 def _band_of(episodes):
@@ -198,6 +264,8 @@ def _check_args(args) -> None:
             raise ValueError(f"{flag} must be a positive number (SI), got {v}")
     if not args.prior_se >= 0:
         raise ValueError(f"--prior-se must be >= 0, got {args.prior_se}")
+    if not (np.isfinite(args.max_peak_offset) and args.max_peak_offset > 0):
+        raise ValueError(f"--max-peak-offset must be > 0 Hz, got {args.max_peak_offset}")
     if args.n_samples < 2 or args.n_u < 3:
         raise ValueError(f"--n-samples must be >= 2 and --n-u >= 3, got {args.n_samples} and {args.n_u}")
 
@@ -223,13 +291,31 @@ def run(args: argparse.Namespace) -> int:
                      max_amplitude=args.max_amplitude)
     out = start_output(args, args.out, params)
     plot_prescription(pres, out / "prescription.png")
-    plot_spectrum(trace, episodes, ident["params"], ident["drive"], args.variant, out / "spectrum.png")
+    check = None
+    if ident["whittle"] is not None:
+        chk = spectrum_check(ident["whittle"], trace["t"], trace["rate"])
+        plot_whittle_spectrum(chk, title=f"{args.recording.name}: {len(ident['segments'])} episode(s) of the dominant "
+                              "tremor state, Whittle drive fit (no FES)", path=out / "spectrum.png")
+        check = {k: chk[k] for k in ("peak_measured_hz", "peak_model_hz", "band_power_measured", "band_power_model",
+                                     "band_power_ratio", "n_frames", "segment_s")}
+        check.update(peak_difference_hz=chk["peak_model_hz"] - chk["peak_measured_hz"],
+                     peak_within_0_25_hz=bool(abs(chk["peak_model_hz"] - chk["peak_measured_hz"]) <= 0.25),
+                     band_power_within_20_percent=bool(abs(chk["band_power_ratio"] - 1.0) <= 0.2),
+                     power_band_hz=[3.0, 8.0])
+    else:
+        plot_spectrum(trace, episodes, ident["params"], ident["drive"], args.variant, out / "spectrum.png")
     plot_episodes(episodes, trace["t"], trace["rate"], title=f"{args.recording.name}", path=out / "episodes.png")
     summary = dict(
         source=str(args.recording), axis=trace["axis"],
         episodes=[dict(t_start_s=e.t_start_s, t_end_s=e.t_end_s, peak_frequency_hz=e.peak_frequency_hz,
                        rms_rad_s=e.rms_rad_s, bandwidth_hz=e.bandwidth_hz) for e in episodes.episodes],
-        fit=ident["fit"], drive_estimate=ident["drive_info"], prescription=pres.to_dict(),
+        episodes_used=ident["episodes_used"], spectrum_check=check,
+        whittle=None if ident["whittle"] is None else dict(status=ident["whittle"].status,
+                                                           message=ident["whittle"].message,
+                                                           covariance=ident["whittle"].extra["covariance_method"],
+                                                           band_hz=list(ident["whittle"].band),
+                                                           wall_s=ident["whittle"].wall_time),
+        fit=ident["fit"], prescription=pres.to_dict(),
         assumptions=trace["assumptions"] + ident["assumptions"] + pres.assumptions, warnings=pres.warnings,
         curve={k: np.asarray(v).tolist() for k, v in pres.curve.items()},
         figures=["prescription.png", "spectrum.png", "episodes.png"])
@@ -239,6 +325,10 @@ def run(args: argparse.Namespace) -> int:
           f"{pres.pulse_amplitude[0] * 1e3:.2f} mA (flexor), {pres.pulse_amplitude[1] * 1e3:.2f} mA (extensor) at "
           f"{pres.pulse_width * 1e6:g} µs, {pres.pulse_frequency:g} Hz; predicted reduction "
           f"{pres.predicted_reduction:.1%}" + (f" (interval {lo_hi[0]:.1%} - {lo_hi[1]:.1%})" if lo_hi else ""))
+    if check is not None:
+        print(f"spectrum check on the fitted episodes: peak {check['peak_model_hz']:.2f} Hz model vs "
+              f"{check['peak_measured_hz']:.2f} Hz measured; 3-8 Hz power model/measured "
+              f"{check['band_power_ratio']:.3f}")
     for w in pres.warnings:
         print(f"warning: {w}")
     progress(f"wrote summary.json, prescription.png, spectrum.png, episodes.png to {out}/")

@@ -42,7 +42,8 @@ from .whittle import (EQ_OPTIONS, WHITTLE_BAND, WhittleSegment, autocovariance_f
                       expected_periodogram, periodogram, whittle_nll)
 
 __all__ = ["WHITTLE_FIELDS", "SCALE_SYMMETRY", "WhittleProblem", "WhittleResult", "make_whittle_problem",
-           "fit_whittle", "recording_segments", "episode_segments", "check_scale_symmetry"]
+           "fit_whittle", "recording_segments", "episode_segments", "dominant_episodes", "check_scale_symmetry",
+           "DEFAULT_FREE_NO_FES", "DOMINANT_OFFSET_HZ"]
 
 #: Whittle-only free names: (unit, default start)
 WHITTLE_FIELDS = {"drive_f0": ("Hz", 5.0), "drive_half_width": ("Hz", 0.3), "drive_rms": ("N m", 0.1),
@@ -121,6 +122,52 @@ def episode_segments(episodes, *, e_af: float = 0.0, e_ae: float = 0.0, skip: fl
     if not segs:
         raise ValueError(f"episodes: no tremor episode of >= {min_duration} s")
     return segs
+
+
+#: default largest distance [Hz] of an episode's peak from the median frame peak for :func:`dominant_episodes`
+DOMINANT_OFFSET_HZ = 0.75
+
+
+def dominant_episodes(episodes, *, max_offset_hz: float = DOMINANT_OFFSET_HZ):
+    """The episodes of the patient's dominant tremor state, for one stationary drive.
+
+    A stationary drive has one peak; a patient's tremor peak can move between episodes (3.1-6.4 Hz on
+    the shipped watch trace), and pooling them all would fit one broad or misplaced drive.  Kept: the
+    episodes whose ``peak_frequency_hz`` lies within ``max_offset_hz`` of the median of the frame peaks
+    (``episodes.distribution["median_hz"]``, each tremor frame counted once, so the state the patient
+    spends most time in); the others are returned with the reason.
+
+    Args:
+        episodes: :class:`~wristjax.data.TremorEpisodes`; max_offset_hz: [Hz] (> 0).
+
+    Returns:
+        (kept list of :class:`~wristjax.data.Episode`, info dict: ``median_frame_peak_hz``,
+        ``max_offset_hz``, ``used`` / ``excluded`` lists of ``{index, t_start_s, t_end_s,
+        peak_frequency_hz, reason}``).
+
+    Raises:
+        ValueError: bad ``max_offset_hz``, no episode kept.
+    """
+    if not (np.isfinite(max_offset_hz) and max_offset_hz > 0):
+        raise ValueError(f"max_offset_hz must be > 0 Hz, got {max_offset_hz!r}")
+    eps = list(episodes.episodes)
+    med = float(episodes.distribution["median_hz"])
+    used, excluded, kept = [], [], []
+    for i, e in enumerate(eps):
+        d = e.peak_frequency_hz - med
+        row = dict(index=i, t_start_s=e.t_start_s, t_end_s=e.t_end_s, peak_frequency_hz=e.peak_frequency_hz)
+        if np.isfinite(d) and abs(d) <= max_offset_hz:
+            kept.append(e)
+            used.append(dict(row, reason=f"peak {e.peak_frequency_hz:.2f} Hz within {max_offset_hz:g} Hz of the "
+                                         f"median frame peak {med:.2f} Hz"))
+        else:
+            excluded.append(dict(row, reason=f"peak {e.peak_frequency_hz:.2f} Hz is {abs(d):.2f} Hz from the median "
+                                             f"frame peak {med:.2f} Hz (another tremor state; one stationary drive "
+                                             f"cannot have both peaks)"))
+    if not kept:
+        raise ValueError(f"episodes: none has its peak within {max_offset_hz:g} Hz of the median frame peak "
+                         f"{med:.2f} Hz")
+    return kept, dict(median_frame_peak_hz=med, max_offset_hz=float(max_offset_hz), used=used, excluded=excluded)
 
 
 # --------------------------------------------------------------------------------------

@@ -161,7 +161,7 @@ def _assumptions(prob) -> list:
 
 
 #: covariance methods of :func:`wristjax.fit_whittle` (``covariance=``; :func:`build_result`)
-COVARIANCE_METHODS = ("sandwich", "model_sandwich", "fisher", "hessian")
+COVARIANCE_METHODS = ("sandwich", "block_sandwich", "fisher", "hessian")
 #: width [Hz] of the blocks of adjacent bins whose score contributions the sandwich treats as independent
 BLOCK_HZ = 1.0
 
@@ -185,19 +185,22 @@ def model_meat(prob, x, L, E):
 def covariances(prob, x, dxdz, grad, L, E, H=None, *, rcond, block_hz=BLOCK_HZ) -> dict:
     """Every covariance of the fit at x (natural units), each as :func:`hessian_uncertainty`'s dict.
 
+    * ``sandwich`` (the default of :func:`wristjax.fit_whittle`): F⁻¹ M F⁻¹, M the score's variance under the
+      fitted Gaussian model with the exact covariance of the periodogram bins (:func:`model_meat`).  The
+      Whittle likelihood treats the bins as independent; they are not (each pair only weakly, ~1 % on
+      6 s segments, but summed over every pair along the rms / F0 directions it matters).  Chosen by the
+      coverage study (benchmarks/results/whittle_coverage.md), where it covers best of the four;
+    * ``block_sandwich``: F⁻¹ (Σ_b g_b g_bᵀ) F⁻¹, g_b the score of block b of adjacent bins ``block_hz``
+      wide of one segment (:func:`~wristjax.inference.whittle.score_blocks`): empirical (it would also see a
+      misspecified model) but estimated from ~30 blocks, so low and noisy: it covers worst;
     * ``fisher``: F⁻¹, F = Σ_k ∂log Ī_k ∂log Ī_kᵀ (the expected Hessian; bins independent);
-    * ``sandwich``: F⁻¹ (Σ_b g_b g_bᵀ) F⁻¹, g_b the score of block b of adjacent bins ``block_hz`` wide
-      of one segment (:func:`~wristjax.inference.whittle.score_blocks`): empirical, so it sees both the
-      correlation of neighbouring bins and a misspecified model;
-    * ``model_sandwich``: F⁻¹ M F⁻¹, M the score's variance under the fitted Gaussian model with the
-      exact bin covariance (:func:`model_meat`): the bin correlation only;
     * ``hessian`` (when H is given): H⁻¹ (Laplace, the exact Hessian of the NLL).
     """
     F = L.T @ L
     g = score_blocks(prob.I, E, L, prob.seg_index, prob.freq, block_hz)
-    out = dict(fisher=hessian_uncertainty(F, grad, dxdz, prob.names, rcond),
-               sandwich=hessian_uncertainty(F, grad, dxdz, prob.names, rcond, meat=g.T @ g),
-               model_sandwich=hessian_uncertainty(F, grad, dxdz, prob.names, rcond, meat=model_meat(prob, x, L, E)))
+    out = dict(sandwich=hessian_uncertainty(F, grad, dxdz, prob.names, rcond, meat=model_meat(prob, x, L, E)),
+               block_sandwich=hessian_uncertainty(F, grad, dxdz, prob.names, rcond, meat=g.T @ g),
+               fisher=hessian_uncertainty(F, grad, dxdz, prob.names, rcond))
     if H is not None:
         out["hessian"] = hessian_uncertainty(H, grad, dxdz, prob.names, rcond)
     out["n_blocks"] = int(g.shape[0])
