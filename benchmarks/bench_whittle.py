@@ -11,7 +11,10 @@ drive realisation, saved at 100 Hz), and the Whittle negative log-likelihood wit
 parameters (``value_and_grad``, two linearised conditions, 4,097-point frequency grid).  The ratio is the
 figure (target <= 10).  With ``--fit``: a complete :func:`wristjax.fit_whittle` from the defaults, its
 wall time with compilation (first fit of this structure in the process) and without (a second fit of the
-same structure), the difference reported as compile time.
+same structure), the difference reported as compile time (the evaluate call, compiled inside the first fit
+here, is already compiled by the timing above, so ``fit_compile_s`` is the rest: the LM algebra).
+``evaluate_s``: one :meth:`WhittleProblem.evaluate` (Ī, ∂log Ī/∂x by forward mode, the autocovariances),
+the model work of one LM step and of the errors.
 """
 
 from __future__ import annotations
@@ -75,9 +78,12 @@ def main(with_fit=False, variant="simplified"):
     jax.block_until_ready(prob.value_and_grad(x0))
     vg_compile = time.perf_counter() - t0
     t_vg = warm(lambda: prob.value_and_grad(x0))
-    t_nll = warm(lambda: prob.nll(x0))
+    t0 = time.perf_counter()
+    jax.block_until_ready(prob.evaluate(x0))
+    ev_compile = time.perf_counter() - t0
+    t_ev = warm(lambda: prob.evaluate(x0))
     out = dict(device=str(jax.devices()[0]), variant=variant, simulate_s=t_sim, simulate_compile_s=sim_compile,
-               nll_s=t_nll,
+               evaluate_s=t_ev, evaluate_compile_s=ev_compile, ratio_evaluate_to_simulate=t_ev / t_sim,
                nll_and_grad_s=t_vg, nll_and_grad_compile_s=vg_compile, ratio_nll_and_grad_to_simulate=t_vg / t_sim,
                n_bins=int(prob.I.size), n_free=len(prob.spec), n_grid=prob.n_grid)
     if with_fit:
@@ -88,7 +94,8 @@ def main(with_fit=False, variant="simplified"):
         r2 = wj.fit_whittle(rec, p0, free=FREE, variant=variant, progress=False)
         second = time.perf_counter() - t0
         out.update(fit_first_s=first, fit_compiled_s=second, fit_compile_s=first - second, fit_steps=r2.n_steps,
-                   fit_status=r2.status, fit_nll=r2.nll, fit_nll_first=r1.nll)
+                   fit_status=r2.status, fit_nll=r2.nll, fit_nll_first=r1.nll,
+                   fit_estimates=dict(zip(r2.names, map(float, r2.estimates))), truth=truth)
     print(json.dumps(out, indent=1))
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / f"bench_whittle_{variant}.json").write_text(json.dumps(out, indent=1))
