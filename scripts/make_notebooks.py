@@ -434,28 +434,46 @@ for e in episodes.episodes:
     print(f"{e.t_start_s:6.1f}-{e.t_end_s:6.1f} s  peak {e.peak_frequency_hz:.2f} Hz  rms {e.rms_rad_s:.4f} rad/s")
 from wristjax.plotting import plot_episodes
 fig = plot_episodes(episodes, imu.t, imu.rate, title=TRACE.name)'''),
-    md("""## 2. The tremor drive
+    md("""## 2. The tremor drive: a Whittle fit on the dominant tremor state
 
 With no FES condition the recording cannot identify the muscles (J, the F0 scales, k_p, b_p and the
-drive's rms scale together), so the muscle and joint parameters stay the defaults.  The drive here is
-the spectral-moment estimate of `wristjax.prescription.drive_from_episodes` (peak, half-power band,
-and the rms that reproduces the measured band rms through the model's linear response);
-`wristjax.fit_whittle` is the likelihood fit (README, issue 14)."""),
+drive's rms scale together; the data give only |H_ω|² S_drive at the rest posture), so the muscle and
+joint parameters stay the defaults and only the drive's f0, half-width, rms and the gyroscope noise are
+fitted (`wristjax.fit_whittle`, debiased Whittle likelihood over 3–12 Hz; sandwich standard errors with
+the exact covariance of the periodogram bins).  The patient's peak moves between episodes (3–6.5 Hz),
+and one stationary drive has one peak: the fit uses the episodes whose peak lies within 0.75 Hz of the
+median frame peak (`dominant_episodes`), as `wristjax prescribe` does."""),
     code('''\
-from wristjax.prescription import drive_from_episodes
-drive, info = drive_from_episodes(params, episodes)
-print(f"drive: f0 {float(drive.f0):.3f} Hz, half-width {float(drive.half_width):.3f} Hz, "
-      f"rms {1e3 * float(drive.rms):.3f} mN·m (measured band rate rms {info['rate_rms_rad_s']:.4f} rad/s)")'''),
+from wristjax.inference.whittle_fit import dominant_episodes
+VARIANT = "simplified" if QUICK else "full"   # the CLI's default is "full"
+kept, used = dominant_episodes(episodes)
+for row in used["used"] + used["excluded"]:
+    print(f"episode {row['index']}: {row['reason']}")
+segments = wj.episode_segments(kept)
+whittle = wj.fit_whittle(imu, params, segments=segments, band=(3.0, 12.0), variant=VARIANT, progress=False)
+print(whittle.summary().splitlines()[0])
+print(whittle.table())
+check = wj.spectrum_check(whittle, imu.t, imu.rate)
+print(f"peak {check['peak_model_hz']:.2f} Hz model vs {check['peak_measured_hz']:.2f} Hz measured; "
+      f"3-8 Hz power model/measured {check['band_power_ratio']:.3f}")
+from wristjax.plotting import plot_whittle_spectrum
+fig = plot_whittle_spectrum(check, title=f"{len(segments)} episodes of the dominant state")'''),
     md("""## 3. The prescription
 
 `wristjax.prescribe` finds the smallest co-contraction u_c0 on the zero-torque curve whose linearised
 response reduces the tremor-band rate rms by the target (50 %), inverts the recruitment model for the
-pulse amplitudes, and spreads an *assumed* 20 % uncertainty on the F0 scale, k_p and b_p (population
-spread, not measured) into an interval."""),
+pulse amplitudes, and turns a covariance into an interval: here the Whittle covariance of the drive
+together with an *assumed* 20 % uncertainty on the F0 scale, k_p and b_p (population spread, not
+measured: this trace cannot tell), as `wristjax prescribe --prior-se 0.2` does."""),
     code('''\
 est = np.array([1.0, float(params.joint.k_p), float(params.joint.b_p)])
-prior = dict(names=["F0", "k_p", "b_p"], estimates=est, cov=np.diag((0.2 * est) ** 2))
-pres = wj.prescribe(params, drive, covariance=prior, n_u=21 if QUICK else 41, n_samples=8 if QUICK else 64)
+names = ["F0", "k_p", "b_p"] + whittle.names
+cov = np.zeros((len(names), len(names)))
+cov[:3, :3] = np.diag((0.2 * est) ** 2)
+cov[3:, 3:] = whittle.cov
+covariance = dict(names=names, estimates=np.concatenate([est, whittle.estimates]), cov=cov)
+pres = wj.prescribe(whittle.params, whittle.drive, covariance=covariance, variant=VARIANT,
+                    n_u=21 if QUICK else 41, n_samples=8 if QUICK else 64)
 lo, hi = pres.predicted_reduction_interval
 print(f"u_c0 = {pres.u_c0:.3f} (e_af {pres.e_af:.3f}, e_ae {pres.e_ae:.3f}); pulse amplitudes "
       f"{1e3 * pres.pulse_amplitude[0]:.1f} / {1e3 * pres.pulse_amplitude[1]:.1f} mA at "

@@ -239,3 +239,20 @@ def test_residual_jacobian_by_the_chain_rule_equals_forward_mode(passive_case):
     g = score_blocks(prob.I, np.asarray(E), np.asarray(L), prob.seg_index, prob.freq, 1.0)
     _, grad = prob.value_and_grad(xv)
     np.testing.assert_allclose(-g.sum(axis=0), np.asarray(grad), rtol=1e-8)
+
+
+@pytest.mark.slow  # compiles the full model's linearisation (about a minute on the loaded CPU)
+def test_whittle_linearisation_is_ok_where_three_polish_steps_were_not():
+    """The full-model coverage fit (seed 0) walked to k_p = 0.047 N·m/rad, F0 x1.51 (FES off), where the
+    default 3 Newton polish steps leave a net moment of 7e-11 N·m and linearise flags the rest state as not
+    at rest (rate residual 2.3e-8 > 1e-8): the likelihood was NaN there.  With the Whittle fit's
+    EQ_OPTIONS (8 steps) it is ok and the residual is at rounding level."""
+    from wristjax.inference.whittle import EQ_OPTIONS
+    p = wj.default_params()
+    p = p.replace(k_p=0.047, b_p=0.0214, F0=p.muscles.F0 * 1.5139)
+    bad = wj.linearise(p, 0.0, 0.0, variant="full")
+    good = wj.linearise(p, 0.0, 0.0, variant="full", eq_options=EQ_OPTIONS)
+    assert not bool(bad.ok) and float(bad.rate_residual) > 1e-8
+    assert bool(good.ok) and float(good.rate_residual) < 1e-10
+    out = wj.model_rate_psd(p, TRUE_DRIVE, 0.0, 0.0, jnp.linspace(1.0, 15.0, 8), variant="full")
+    assert bool(out["ok"]) and np.all(np.isfinite(np.asarray(out["psd"])))

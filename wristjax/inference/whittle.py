@@ -33,8 +33,16 @@ inverse FFT; lags beyond ``n_grid`` are dropped: the drive's correlation time 1/
 r_k = sign(u_k - 1) √(2 (u_k - log u_k - 1)), u_k = I_k / Ī_k, it is Σ r_k² / 2 + const exactly, and
 Jᵀr (J = ∂r/∂z) is its exact gradient; the Gauss-Newton matrix JᵀJ is the Fisher information
 Σ ∂log Ī ∂log Īᵀ reweighted per bin.  So the existing Levenberg-Marquardt (:mod:`.lm`: QR steps, step
-bound, best point kept) minimises ℓ with Fisher-scoring steps; standard errors come from the exact
-Hessian of ℓ (``jax.hessian``) at the optimum, in natural (SI) units (Laplace).
+bound, best point kept) minimises ℓ with Fisher-scoring steps.  The residuals' Jacobian is
+slope · ∂log Ī/∂x · dx/dz (:func:`deviance_slope`), ∂log Ī/∂x by forward mode in one compiled call that
+also serves the errors and the spectra (the model is traced and compiled once per problem structure).
+
+**Errors.**  The periodogram ordinates are not independent (:func:`periodogram_covariance` gives their exact
+covariance for a Gaussian series: each pair only weakly, ~1 % on 6 s segments, but summed over all pairs
+along the rms / F0 directions the score's variance exceeds the Fisher information), so the default standard
+errors are the sandwich F⁻¹ M F⁻¹ with M = Var(score) from that covariance (natural SI units); the
+Laplace (exact Hessian), Fisher and an empirical block sandwich are alternatives
+(:func:`wristjax.inference.whittle_result.covariances`; the coverage study chose).
 """
 
 from __future__ import annotations

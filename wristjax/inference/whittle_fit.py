@@ -525,6 +525,14 @@ def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None
             band; movement power below it is not a tremor peak).
         n_steps, max_step, se_tol, ftol: Levenberg-Marquardt options (:mod:`wristjax.inference.lm`).
         rcond: relative eigenvalue of the scaled Hessian below which a direction counts as unidentified.
+        covariance: the standard errors' method (:data:`~wristjax.inference.whittle_result.COVARIANCE_METHODS`):
+            "sandwich" (default: F⁻¹ M F⁻¹ with M the score's variance under the fitted model with the exact
+            covariance of the periodogram bins, which the Whittle likelihood treats as independent),
+            "block_sandwich" (empirical meat over ``block_hz``-wide blocks of bins), "fisher" (F⁻¹), "hessian"
+            (Laplace, the exact Hessian: an expensive compile for the full model).  Chosen by the measured
+            coverage (benchmarks/results/whittle_coverage.md); every method is in ``extra["stderr_by_method"]``.
+        hessian: also compute the exact Hessian (``result.hessian``, the "hessian" method).
+        block_hz: block width [Hz] of the block sandwich.
         progress: callable(message) or False; problem: a prebuilt :class:`WhittleProblem`.
 
     Returns:

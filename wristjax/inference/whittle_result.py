@@ -31,10 +31,13 @@ class WhittleResult:
         gyro_noise: gyroscope white noise σ_g [rad/s per sample].
         names, units: free parameter names (P,) and their SI units.
         start, estimates: starting and fitted values (P,), natural (SI) units.
-        stderr: Laplace standard errors √diag(H⁻¹) (P,) from the exact Hessian H of the negative
-            log-likelihood (inf: not identified / no effect); ``cov`` (P, P), ``corr`` (P, P).
-        stderr_fisher: the same from the expected (Fisher) information Σ ∂log Ī ∂log Īᵀ (P,).
-        hessian: H (P, P) natural units; gradient: ∂ℓ/∂x at the optimum (P,).
+        stderr: standard errors (P,) of the fit's ``covariance`` method (default the sandwich F⁻¹ M F⁻¹,
+            M the score's variance with the exact covariance of the periodogram bins;
+            :func:`covariances` lists the methods; inf: not identified / no effect); ``cov`` (P, P),
+            ``corr`` (P, P) of the same method.
+        stderr_fisher: the same from the expected (Fisher) information F = Σ ∂log Ī ∂log Īᵀ alone (P,).
+        hessian: the exact Hessian H (P, P) in natural units, or None (computed only with
+            ``hessian=True`` or ``covariance="hessian"``); gradient: ∂ℓ/∂x at the optimum (P,).
         nll, nll_start: Whittle negative log-likelihood at the optimum and at the start.
         unidentifiable: identifiability messages ([] if none); assumptions: list of plain sentences.
         segments: the :class:`~wristjax.inference.whittle.WhittleSegment` list; band [Hz]; fs [Hz].
@@ -43,9 +46,10 @@ class WhittleResult:
         status ("converged", "stalled", "max_steps", "diverged"), message, n_steps, loss_history
             (mean deviance per LM step), wall_time [s] (total), first_step_time [s] (compile + first
             step), variant, u_h.
-        extra: ``hessian_asymmetry`` max|H - Hᵀ| / max|H| (the Hessian is symmetrised; a large value means
-            the likelihood is not twice differentiable there, e.g. an equilibrium on a kink); ``unpack``
-            (used by :meth:`params_at`).
+        extra: ``covariance_method``; ``stderr_by_method`` / ``cov_by_method`` (every method of
+            :func:`covariances`); ``n_blocks``, ``block_hz`` (of the block sandwich); with the Hessian
+            ``hessian_asymmetry`` max|H - Hᵀ| / max|H| (symmetrised; a large value means the likelihood is not
+            twice differentiable there, e.g. an equilibrium on a kink); ``unpack`` (used by :meth:`params_at`).
     """
 
     params: Params
@@ -122,7 +126,7 @@ class WhittleResult:
         return np.asarray(out["psd"])
 
     def table(self, truth: dict | None = None) -> str:
-        """Markdown table: parameter, unit, start, estimate ± s.e. (Hessian), Fisher s.e. (and truth)."""
+        """Markdown table: parameter, unit, start, estimate ± s.e. (the fit's method), Fisher s.e. (and truth)."""
         return parameter_table(self.names, self.units, self.start, self.estimates, self.stderr,
                                ("Fisher s.e.", [f"{v:.2g}" for v in self.stderr_fisher]), truth)
 
