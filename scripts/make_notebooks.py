@@ -489,14 +489,20 @@ plt.plot([pres.u_c0], [pres.predicted_reduction], "ro", label="prescribed")
 plt.xlabel("u_c0 on C0"); plt.ylabel("reduction of tremor-band rate rms"); plt.legend(fontsize=8);'''),
     md("""## Answer in words
 
-On the shipped trace the detector finds ten tremor episodes (peaks 3–6.5 Hz, most near 5 Hz).  With
-the default muscles the model predicts that a light co-contraction on the zero-torque curve, u_c0 ≈
-0.07 (flexor and extensor excitations ≈ 0.08 and 0.05, about 15–16 mA at 250 µs and 40 Hz), halves the
-tremor-band angular-rate rms, with a wide interval (roughly 15–75 %) because a trace without any FES
-condition says nothing about this patient's muscles: the prior on F0, k_p and b_p is assumed.  Two
-further assumptions carry the number: the drive's shape is a single resonance (the measured spectrum
-is broader and shifts between episodes), and the response is the small-signal one.  A recording with
-at least one FES condition, fitted with `wristjax.fit_whittle`, is what would narrow it."""),
+On the shipped trace the detector finds ten tremor episodes (peaks 3.1–6.4 Hz); four of them (128–134 s,
+196–236 s in two pieces, 311–365 s; peaks 4.8–5.1 Hz) form the dominant tremor state around the median
+frame peak 5.2 Hz, and the drive is fitted to those (the others peak 0.8–2.1 Hz away).  With the
+default muscles and the full model the Whittle fit gives a broad drive: f0 5.89 ± 0.07 Hz, half-width
+1.08 ± 0.09 Hz, rms 2.33 ± 0.06 mN·m, gyroscope noise 0.025 rad/s.  Its predicted spectrum has the
+measured 3–8 Hz power (ratio 1.07) but a flat top from 3.5 to 5.5 Hz, whose highest point (5.44 Hz) is
+0.50 Hz above the measured 4.94 Hz peak: the default wrist's own rest resonance near 3.6 Hz adds a
+second hump that one drive resonance cannot remove, and a trace without FES cannot correct the muscles.
+The model predicts that a co-contraction u_c0 ≈ 0.13 on the zero-torque curve (flexor and extensor
+excitations ≈ 0.15 and 0.10, about 17 and 16 mA at 250 µs and 40 Hz) halves the tremor-band
+angular-rate rms, interval roughly 24–65 % (`wristjax prescribe`, 32 draws).  That interval is mostly
+the *assumed* 20 % prior on F0, k_p and b_p (the drive's own errors are a few per cent); the small-signal
+response and the single-resonance drive are the other assumptions.  A recording with at least one FES
+condition, fitted with `wristjax.fit_whittle`, is what would identify the muscles and narrow it."""),
 ]
 
 
