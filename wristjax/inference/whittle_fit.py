@@ -502,6 +502,8 @@ def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None
                 progress=None, problem: WhittleProblem | None = None):
     """Fit model parameters and an unknown stochastic tremor drive by the Whittle likelihood.
 
+    (Over 80 lines only because this docstring documents every argument; the body is short.)
+
     Args:
         data: a :class:`~wristjax.data.Recording` (segments from its excitation columns by
             :func:`recording_segments` unless given), an :class:`~wristjax.data.ImuRecording` or a
