@@ -72,18 +72,17 @@ def main(with_fit=False, variant="simplified"):
     jax.block_until_ready(sim())
     sim_compile = time.perf_counter() - t0
     t_sim = warm(sim)
-    prob = make_whittle_problem(rec, p0, free=FREE, variant=variant)
+    t0 = time.perf_counter()
+    prob = make_whittle_problem(rec, p0, free=FREE, variant=variant)  # compiles evaluate (the rms start uses it)
+    build = time.perf_counter() - t0
     x0 = np.array([fp.start for fp in prob.spec])
     t0 = time.perf_counter()
     jax.block_until_ready(prob.value_and_grad(x0))
     vg_compile = time.perf_counter() - t0
     t_vg = warm(lambda: prob.value_and_grad(x0))
-    t0 = time.perf_counter()
-    jax.block_until_ready(prob.evaluate(x0))
-    ev_compile = time.perf_counter() - t0
     t_ev = warm(lambda: prob.evaluate(x0))
     out = dict(device=str(jax.devices()[0]), variant=variant, simulate_s=t_sim, simulate_compile_s=sim_compile,
-               evaluate_s=t_ev, evaluate_compile_s=ev_compile, ratio_evaluate_to_simulate=t_ev / t_sim,
+               evaluate_s=t_ev, problem_build_s=build, ratio_evaluate_to_simulate=t_ev / t_sim,
                nll_and_grad_s=t_vg, nll_and_grad_compile_s=vg_compile, ratio_nll_and_grad_to_simulate=t_vg / t_sim,
                n_bins=int(prob.I.size), n_free=len(prob.spec), n_grid=prob.n_grid)
     if with_fit:
