@@ -145,7 +145,7 @@ def summarise(rows, names, method=None):
 
 
 def markdown(summary, sin_summary, meta):
-    lines = ["# Whittle fit: coverage of the Laplace intervals (issue 14 item 4)", "",
+    lines = ["# Whittle fit: coverage of its 2-s.e. intervals (issue 14 item 4; default covariance first, every method below)", "",
              f"{meta['n_seeds']} seeds; {meta['setup']}", "",
              "| parameter | inside 2 s.e. | mean error [s.e.] | rms error [s.e.] | mean rel. error | rms rel. error |",
              "|---|---|---|---|---|---|"]
