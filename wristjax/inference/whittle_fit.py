@@ -37,12 +37,13 @@ from ..linear import frequency_response, linearise
 from ..tremor.stochastic import TremorDrive, drive_psd, fit_resonator_psd
 from . import lm
 from .problem import FreeParam, FreeSpace, apply_free, natural, parse_free
-from .whittle_result import WhittleResult, build_result
-from .whittle import (WHITTLE_BAND, WhittleSegment, autocovariance_from_psd, deviance_residuals,
+from .whittle_result import BLOCK_HZ, COVARIANCE_METHODS, WhittleResult, build_result
+from .whittle import (EQ_OPTIONS, WHITTLE_BAND, WhittleSegment, autocovariance_from_psd, deviance_slope,
                       expected_periodogram, periodogram, whittle_nll)
 
 __all__ = ["WHITTLE_FIELDS", "SCALE_SYMMETRY", "WhittleProblem", "WhittleResult", "make_whittle_problem",
-           "fit_whittle", "recording_segments", "episode_segments", "check_scale_symmetry"]
+           "fit_whittle", "recording_segments", "episode_segments", "dominant_episodes", "check_scale_symmetry",
+           "DEFAULT_FREE_NO_FES", "DOMINANT_OFFSET_HZ"]
 
 #: Whittle-only free names: (unit, default start)
 WHITTLE_FIELDS = {"drive_f0": ("Hz", 5.0), "drive_half_width": ("Hz", 0.3), "drive_rms": ("N m", 0.1),
@@ -121,6 +122,52 @@ def episode_segments(episodes, *, e_af: float = 0.0, e_ae: float = 0.0, skip: fl
     if not segs:
         raise ValueError(f"episodes: no tremor episode of >= {min_duration} s")
     return segs
+
+
+#: default largest distance [Hz] of an episode's peak from the median frame peak for :func:`dominant_episodes`
+DOMINANT_OFFSET_HZ = 0.75
+
+
+def dominant_episodes(episodes, *, max_offset_hz: float = DOMINANT_OFFSET_HZ):
+    """The episodes of the patient's dominant tremor state, for one stationary drive.
+
+    A stationary drive has one peak; a patient's tremor peak can move between episodes (3.1-6.4 Hz on
+    the shipped watch trace), and pooling them all would fit one broad or misplaced drive.  Kept: the
+    episodes whose ``peak_frequency_hz`` lies within ``max_offset_hz`` of the median of the frame peaks
+    (``episodes.distribution["median_hz"]``, each tremor frame counted once, so the state the patient
+    spends most time in); the others are returned with the reason.
+
+    Args:
+        episodes: :class:`~wristjax.data.TremorEpisodes`; max_offset_hz: [Hz] (> 0).
+
+    Returns:
+        (kept list of :class:`~wristjax.data.Episode`, info dict: ``median_frame_peak_hz``,
+        ``max_offset_hz``, ``used`` / ``excluded`` lists of ``{index, t_start_s, t_end_s,
+        peak_frequency_hz, reason}``).
+
+    Raises:
+        ValueError: bad ``max_offset_hz``, no episode kept.
+    """
+    if not (np.isfinite(max_offset_hz) and max_offset_hz > 0):
+        raise ValueError(f"max_offset_hz must be > 0 Hz, got {max_offset_hz!r}")
+    eps = list(episodes.episodes)
+    med = float(episodes.distribution["median_hz"])
+    used, excluded, kept = [], [], []
+    for i, e in enumerate(eps):
+        d = e.peak_frequency_hz - med
+        row = dict(index=i, t_start_s=e.t_start_s, t_end_s=e.t_end_s, peak_frequency_hz=e.peak_frequency_hz)
+        if np.isfinite(d) and abs(d) <= max_offset_hz:
+            kept.append(e)
+            used.append(dict(row, reason=f"peak {e.peak_frequency_hz:.2f} Hz within {max_offset_hz:g} Hz of the "
+                                         f"median frame peak {med:.2f} Hz"))
+        else:
+            excluded.append(dict(row, reason=f"peak {e.peak_frequency_hz:.2f} Hz is {abs(d):.2f} Hz from the median "
+                                             f"frame peak {med:.2f} Hz (another tremor state; one stationary drive "
+                                             f"cannot have both peaks)"))
+    if not kept:
+        raise ValueError(f"episodes: none has its peak within {max_offset_hz:g} Hz of the median frame peak "
+                         f"{med:.2f} Hz")
+    return kept, dict(median_frame_peak_hz=med, max_offset_hz=float(max_offset_hz), used=used, excluded=excluded)
 
 
 # --------------------------------------------------------------------------------------
@@ -239,32 +286,53 @@ class WhittleProblem(FreeSpace):
     def _args(self):
         return (jnp.asarray(self.I), self.params0, {k: jnp.asarray(v) for k, v in self.drive0.items()})
 
+    def evaluate(self, x):
+        """(Ī (K,), ∂log Ī/∂x (K, P), c (C, n_max), gyro noise) at natural x: one compiled call (the model's
+        linearisation is traced once per structure and serves the fit, its errors and its spectra)."""
+        return self.compiled["evaluate"](jnp.asarray(x), *self._args())
+
     def expected(self, x):
-        return self.compiled["expected"](jnp.asarray(x), *self._args())
+        return self.evaluate(x)[0]
 
     def nll(self, x):
-        return self.compiled["nll"](jnp.asarray(x), *self._args())
+        return whittle_nll(jnp.asarray(self.I), self.expected(x))
 
     def value_and_grad(self, x):
+        """(NLL, ∂NLL/∂x) by reverse mode (a separate compile: the benchmark's figure; the fit uses
+        :meth:`evaluate`, whose ∂ℓ/∂x = Σ_k (1 - I_k/Ī_k) ∂log Ī_k/∂x is the same)."""
         return self.compiled["value_and_grad"](jnp.asarray(x), *self._args())
 
     def hessian(self, x):
         return self.compiled["hessian"](jnp.asarray(x), *self._args())
 
+    def autocov(self, x):
+        """(c (C, n_max) autocovariance of each condition's noiseless rate [(rad/s)²], gyro noise)."""
+        _, _, c, noise = self.evaluate(x)
+        return c, noise
+
     def log_jacobian(self, x):
         """∂ log Ī / ∂x (K, P): the Fisher information is its Gram matrix."""
-        return self.compiled["log_jac"](jnp.asarray(x), *self._args())
+        return self.evaluate(x)[1]
+
+    def res_jac(self, z):
+        """Deviance residuals r (K,) and their Jacobian ∂r/∂z (K, P) from :meth:`evaluate` (chain rule:
+        ∂r/∂z = (∂r/∂log Ī) ∂log Ī/∂x dx/dz)."""
+        x, dxdz = natural(jnp.asarray(z), self.spec)
+        E, L, _, _ = self.evaluate(x)
+        r, slope = deviance_slope(jnp.asarray(self.I), E)
+        return r, slope[:, None] * L * dxdz[None, :]
 
     def residuals(self, z):
-        return self.compiled["residuals"](jnp.asarray(z), *self._args())
+        return self.res_jac(z)[0]
 
     def lm_step(self, state, opts):
-        """One Levenberg-Marquardt iteration on the deviance residuals (compiled once per structure)."""
+        """One Levenberg-Marquardt iteration on the deviance residuals: the residuals and Jacobian at the
+        trial point from :meth:`evaluate`, the LM algebra compiled once per (structure, options)."""
         key = ("lm", opts)
         if key not in self.compiled:
-            rj = self.compiled["res_jac_raw"]
-            self.compiled[key] = jax.jit(lambda st, I, p0, d0: lm.lm_update(lambda z: rj(z, I, p0, d0), st, opts))
-        return self.compiled[key](state, *self._args())
+            self.compiled[key] = jax.jit(lambda st, r, J: lm.lm_update(lambda z: (r, J), st, opts))
+        r, J = self.res_jac(state.z_try)
+        return self.compiled[key](state, r, J)
 
 
 _COMPILED: dict = {}
@@ -279,30 +347,37 @@ def _compiled(spec, C, seg_cond, seg_shapes, fs, n_grid, n_max, variant, u_h):
         return _COMPILED[key]
     fgrid = np.linspace(0.0, fs / 2, n_grid + 1)
 
-    def expected(xv, I, p0, d0):
+    def autocov(xv, I, p0, d0):
+        """(autocovariance (C, n_max) of each condition's rate without noise, gyro noise, all ok)."""
         p, d = apply_free(xv, spec, p0, d0)
         drv = TremorDrive(d["drive_f0"], d["drive_half_width"], d["drive_rms"])
-        lin = linearise(p, C[:, 0], C[:, 1], variant=variant, u_h=u_h)
+        lin = linearise(p, C[:, 0], C[:, 1], variant=variant, u_h=u_h, eq_options=EQ_OPTIONS)
         H = frequency_response(lin, jnp.asarray(fgrid))["omega"]
         S = jnp.abs(H) ** 2 * drive_psd(drv, jnp.asarray(fgrid))
-        c = autocovariance_from_psd(S, fs, n_max)
-        E = jnp.concatenate([expected_periodogram(c[ci], n, k, fs, d["gyro_noise"] ** 2)
+        return autocovariance_from_psd(S, fs, n_max), d["gyro_noise"], jnp.all(lin.ok)
+
+    def periodograms(c, noise, ok):
+        E = jnp.concatenate([expected_periodogram(c[ci], n, k, fs, noise ** 2)
                              for ci, (n, k) in zip(seg_cond, seg_shapes, strict=True)])
-        return jnp.where(jnp.all(lin.ok), E, jnp.nan)
+        return jnp.where(ok, E, jnp.nan)
+
+    def expected(xv, I, p0, d0):
+        return periodograms(*autocov(xv, I, p0, d0))
 
     def nll(xv, I, p0, d0):
         return whittle_nll(I, expected(xv, I, p0, d0))
 
-    def residuals(z, I, p0, d0):
-        xv, _ = natural(z, spec)
-        return deviance_residuals(I, expected(xv, I, p0, d0))
+    def evaluate(xv, I, p0, d0):
+        def log_e(xv):
+            c, noise, ok = autocov(xv, I, p0, d0)
+            E = periodograms(c, noise, ok)
+            return jnp.log(E), (E, c, noise)
 
-    def res_jac(z, I, p0, d0):
-        return residuals(z, I, p0, d0), jax.jacfwd(residuals)(z, I, p0, d0)
+        L, (E, c, noise) = jax.jacfwd(log_e, has_aux=True)(xv)
+        return E, L, c, noise
 
-    fns = dict(expected=jax.jit(expected), nll=jax.jit(nll), value_and_grad=jax.jit(jax.value_and_grad(nll)),
-               hessian=jax.jit(jax.hessian(nll)), residuals=jax.jit(residuals), res_jac_raw=res_jac,
-               log_jac=jax.jit(jax.jacfwd(lambda xv, I, p0, d0: jnp.log(expected(xv, I, p0, d0)))))
+    fns = dict(evaluate=jax.jit(evaluate), value_and_grad=jax.jit(jax.value_and_grad(nll)),
+               hessian=jax.jit(jax.hessian(nll)))
     _COMPILED[key] = fns
     return fns
 
@@ -423,8 +498,11 @@ def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None
                 band=WHITTLE_BAND, skip: float = SKIP_S, variant: str = "full", u_h=None, n_grid: int = 4096,
                 peak_band=(3.0, 8.0), n_steps: int = 60, max_step: float = 0.5, se_tol: float = 0.01,
                 ftol: float = 1e-10,
-                rcond: float = 1e-6, progress=None, problem: WhittleProblem | None = None):
+                rcond: float = 1e-6, covariance: str = "sandwich", hessian: bool = False, block_hz: float = BLOCK_HZ,
+                progress=None, problem: WhittleProblem | None = None):
     """Fit model parameters and an unknown stochastic tremor drive by the Whittle likelihood.
+
+    (Over 80 lines only because this docstring documents every argument; the body is short.)
 
     Args:
         data: a :class:`~wristjax.data.Recording` (segments from its excitation columns by
@@ -449,6 +527,14 @@ def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None
             band; movement power below it is not a tremor peak).
         n_steps, max_step, se_tol, ftol: Levenberg-Marquardt options (:mod:`wristjax.inference.lm`).
         rcond: relative eigenvalue of the scaled Hessian below which a direction counts as unidentified.
+        covariance: the standard errors' method (:data:`~wristjax.inference.whittle_result.COVARIANCE_METHODS`):
+            "sandwich" (default: F⁻¹ M F⁻¹ with M the score's variance under the fitted model with the exact
+            covariance of the periodogram bins, which the Whittle likelihood treats as independent),
+            "block_sandwich" (empirical meat over ``block_hz``-wide blocks of bins), "fisher" (F⁻¹), "hessian"
+            (Laplace, the exact Hessian: an expensive compile for the full model).  Chosen by the measured
+            coverage (benchmarks/results/whittle_coverage.md); every method is in ``extra["stderr_by_method"]``.
+        hessian: also compute the exact Hessian (``result.hessian``, the "hessian" method).
+        block_hz: block width [Hz] of the block sandwich.
         progress: callable(message) or False; problem: a prebuilt :class:`WhittleProblem`.
 
     Returns:
@@ -459,13 +545,17 @@ def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None
         ValueError: bad data / segments / names (e.g. freeing J, F0, k_p, b_p and drive_rms together, or
             a gyroscope bias).
     """
+    if not (isinstance(n_steps, int) and n_steps >= 1):
+        raise ValueError(f"n_steps must be an int >= 1, got {n_steps!r}")
+    if covariance not in COVARIANCE_METHODS:
+        raise ValueError(f"covariance must be one of {COVARIANCE_METHODS}, got {covariance!r}")
+    if not block_hz > 0:
+        raise ValueError(f"block_hz must be > 0 Hz, got {block_hz!r}")
     t0 = time.time()
     log = reporter(progress)
     prob = problem or make_whittle_problem(data, params0, segments=segments, free=free, start=start,
                                            bounds=bounds, band=band, skip=skip, variant=variant, u_h=u_h,
                                            n_grid=n_grid, peak_band=peak_band)
-    if not (isinstance(n_steps, int) and n_steps >= 1):
-        raise ValueError(f"n_steps must be an int >= 1, got {n_steps!r}")
     capped = tuple(fp.transform != "identity" for fp in prob.spec)
     opts = lm.LMOptions(n_data=int(prob.I.size), max_step=float(max_step), capped=capped, se_tol=float(se_tol),
                         ftol=float(ftol))
@@ -490,4 +580,5 @@ def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None
     if status == "diverged":
         warnings.warn(f"fit_whittle: {message}; kept the best point", RuntimeWarning, stacklevel=2)
     return build_result(prob, np.asarray(state.best_z), status=status, message=message, history=np.array(hist),
-                        t_start=t0, t_first_step=t_first, rcond=rcond)
+                        t_start=t0, t_first_step=t_first, rcond=rcond, covariance=covariance, hessian=hessian,
+                        block_hz=block_hz)
