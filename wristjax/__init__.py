@@ -94,6 +94,7 @@ from .inference import FitResult, IdentifiabilityWarning, fit, make_problem, sav
 from .inference import (  # Whittle fit under an unknown stochastic drive (issue 14)
     WhittleResult,
     WhittleSegment,
+    dominant_episodes,
     episode_segments,
     fit_whittle,
     model_rate_psd,

@@ -70,11 +70,11 @@ from .result import FitResult, save_fit
 from .uncertainty import IdentifiabilityWarning
 from .varpro import linear_drive_start
 from .whittle import WHITTLE_BAND, WhittleSegment, model_rate_psd
-from .whittle_fit import (SCALE_SYMMETRY, WHITTLE_FIELDS, WhittleProblem, episode_segments, fit_whittle,
+from .whittle_fit import (SCALE_SYMMETRY, WHITTLE_FIELDS, WhittleProblem, dominant_episodes, episode_segments, fit_whittle,
                           make_whittle_problem, recording_segments)
 from .whittle_result import WhittleResult, spectrum_check
 
 __all__ = ["fit", "DRIVE_FIELDS", "FitProblem", "FreeParam", "make_problem", "parse_free", "FitResult", "save_fit",
            "IdentifiabilityWarning", "linear_drive_start", "WHITTLE_BAND", "WhittleSegment", "model_rate_psd",
-           "SCALE_SYMMETRY", "WHITTLE_FIELDS", "WhittleProblem", "episode_segments", "fit_whittle",
+           "SCALE_SYMMETRY", "WHITTLE_FIELDS", "WhittleProblem", "dominant_episodes", "episode_segments", "fit_whittle",
            "make_whittle_problem", "recording_segments", "WhittleResult", "spectrum_check"]
