@@ -70,7 +70,8 @@ from .result import FitResult, save_fit
 from .uncertainty import IdentifiabilityWarning
 from .varpro import linear_drive_start
 from .whittle import WHITTLE_BAND, WhittleSegment, model_rate_psd
-from .whittle_fit import (SCALE_SYMMETRY, WHITTLE_FIELDS, WhittleProblem, dominant_episodes, episode_segments, fit_whittle,
+from .whittle_fit import (SCALE_SYMMETRY, WHITTLE_FIELDS, WhittleProblem, dominant_episodes, episode_segments,
+                          fit_whittle,
                           make_whittle_problem, recording_segments)
 from .whittle_result import WhittleResult, spectrum_check
 
