@@ -44,17 +44,26 @@ AMP = 0.01
 def _small_signal_fn(hb: bool):
     from wristjax import linear as L
 
-    def fn(p, ef, ee, kc, f):
+    def one(p, ef, ee, kc, f, v):
         z = jnp.zeros((), ef.dtype)
         ref = L.frequency_response(L.linearise(p, z, z, variant="no_muscle"), f)["theta"]
+        lin = L.linearise(p, ef, ee, variant=v, k_c=kc if v == "reduced" else None)
+        H = (L.describing_response(p, lin, f, variant=v) if hb else L.frequency_response(lin, f))["theta"]
+        return jnp.abs(H / ref[None, :])
+
+    if not hb:
+        return jax.jit(lambda p, ef, ee, kc, f: {v: one(p, ef, ee, kc, f, v) for v in VARIANTS})
+    # the harmonic balance one variant per compiled call: two variants' batched LAPACK calls
+    # (zgesdd, zgetrf) running at once deadlocked the 2-thread XLA CPU pool (jaxlib 0.10.2)
+    per = {v: jax.jit(lambda p, ef, ee, kc, f, v=v: one(p, ef, ee, kc, f, v)) for v in VARIANTS}
+
+    def fn(p, ef, ee, kc, f):
         out = {}
         for v in VARIANTS:
-            lin = L.linearise(p, ef, ee, variant=v, k_c=kc if v == "reduced" else None)
-            H = (L.describing_response(p, lin, f, variant=v) if hb else L.frequency_response(lin, f))["theta"]
-            out[v] = jnp.abs(H / ref[None, :])
+            out[v] = jax.block_until_ready(per[v](p, ef, ee, kc, f))
         return out
 
-    return jax.jit(fn)
+    return fn
 
 
 def _impedance_fn():
