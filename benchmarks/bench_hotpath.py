@@ -24,7 +24,6 @@ import numpy as np
 
 def run(quick: bool = True) -> dict:
     import jax
-    import jax.numpy as jnp
 
     jax.config.update("jax_enable_x64", True)
     from wristjax.backend import use_exact_cpu_fusions  # noqa: PLC0415
@@ -32,6 +31,7 @@ def run(quick: bool = True) -> dict:
     use_exact_cpu_fusions()  # before JAX starts its backend (wristjax.backend)
     import wristjax as wj
 
+    from ._shared import random_tremor_inputs
     from ._timing import time_jax
     from .legacy_muscle import patched
 
@@ -39,11 +39,7 @@ def run(quick: bool = True) -> dict:
     B, T = (16, 0.5) if quick else (64, 1.0)
     reps = 3
     p = wj.default_params()
-    rng = np.random.default_rng(0)
-    ef = rng.uniform(0.05, 0.5, B)
-    inputs = jax.tree.map(lambda *x: jnp.stack(x), *[
-        wj.make_inputs(3, e_af=float(a), e_ae=float(0.68 * a), M_e=wj.sinusoid(0.2, float(f)))
-        for a, f in zip(ef, rng.uniform(3.0, 12.0, B), strict=True)])
+    inputs = random_tremor_inputs(3, B)
 
     def workloads():
         fmap = jax.jit(lambda q: wj.equilibrium_map(q, n))

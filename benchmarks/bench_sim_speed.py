@@ -153,19 +153,15 @@ def w_fit() -> dict:
 
 def w_batch() -> dict:
     jax = _setup()
-    import jax.numpy as jnp
     import numpy as np
 
     import wristjax as wj
     import wristjax.trajectory as T
+    from benchmarks._shared import random_tremor_inputs
 
     B, D = 1024, 2.0
     p = wj.default_params()
-    rng = np.random.default_rng(0)
-    ef = rng.uniform(0.05, 0.5, B)
-    inputs = jax.tree.map(lambda *x: jnp.stack(x), *[
-        wj.make_inputs(3, e_af=float(a), e_ae=float(0.68 * a), M_e=wj.sinusoid(0.2, float(f)))
-        for a, f in zip(ef, rng.uniform(3.0, 12.0, B), strict=True)])
+    inputs = random_tremor_inputs(3, B)
     dt = T.DEFAULT_DT
     f = jax.jit(jax.vmap(lambda i: wj.simulate(p, i, duration=D, dt=dt, theta0=0.0, save_every=10).theta))
     c, r, th = _timed(f, inputs, repeats=1)
