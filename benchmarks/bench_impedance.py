@@ -53,15 +53,25 @@ def _small_signal_fn(hb: bool):
 
     if not hb:
         return jax.jit(lambda p, ef, ee, kc, f: {v: one(p, ef, ee, kc, f, v) for v in VARIANTS})
-    # the harmonic balance one variant per compiled call: two variants' batched LAPACK calls
-    # (zgesdd, zgetrf) running at once deadlocked the 2-thread XLA CPU pool (jaxlib 0.10.2)
-    per = {v: jax.jit(lambda p, ef, ee, kc, f, v=v: one(p, ef, ee, kc, f, v)) for v in VARIANTS}
+    # the harmonic balance one variant per compiled call, the reference response in its own call:
+    # two batched LAPACK calls running at once in one program (zgesdd of the harmonic balance and
+    # zgetrf of another variant or of the reference) deadlocked the 2-thread XLA CPU pool twice
+    # (jaxlib 0.10.2; README "A jaxlib 0.10.2 hang on 2 cores"), so each program is a chain
+
+    def ref_fn(p, f):
+        z = jnp.zeros((), f.dtype)
+        return L.frequency_response(L.linearise(p, z, z, variant="no_muscle"), f)["theta"]
+
+    def hb_fn(p, ef, ee, kc, f, v):
+        lin = L.linearise(p, ef, ee, variant=v, k_c=kc if v == "reduced" else None)
+        return L.describing_response(p, lin, f, variant=v)["theta"]
+
+    ref_c = jax.jit(ref_fn)
+    per = {v: jax.jit(lambda p, ef, ee, kc, f, v=v: hb_fn(p, ef, ee, kc, f, v)) for v in VARIANTS}
 
     def fn(p, ef, ee, kc, f):
-        out = {}
-        for v in VARIANTS:
-            out[v] = jax.block_until_ready(per[v](p, ef, ee, kc, f))
-        return out
+        ref = jax.block_until_ready(ref_c(p, f))
+        return {v: jnp.abs(jax.block_until_ready(per[v](p, ef, ee, kc, f)) / ref[None, :]) for v in VARIANTS}
 
     return fn
 
