@@ -52,6 +52,7 @@ def _summary(r, v):
         out[f"max_att_err_pct{tag}"] = float(np.max(e))
         out[f"max_phase_err_deg{tag}"] = float(np.max(p))
     out["n_ok"] = int(np.sum(r[f"{v}_ok"]))
+    out["n_hb_converged"] = int(np.sum(r[f"{v}_hb_converged"]))
     return out
 
 
@@ -86,7 +87,7 @@ def main(argv=None):
             res["tables"][str(A)][f"summary_{v}"] = s
             lines.append(f"\n{v}: max |att err| lin {s['max_att_err_pct']:.2f} %, hb {s['max_att_err_pct_hb']:.2f} %; "
                          f"max |phase err| lin {s['max_phase_err_deg']:.2f}°, hb {s['max_phase_err_deg_hb']:.2f}°; "
-                         f"{s['n_ok']}/{len(r['u_c0'])} ok")
+                         f"{s['n_ok']}/{len(r['u_c0'])} ok; harmonic balance converged at {s['n_hb_converged']}/{len(r['u_c0'])}")
         lines.append("")
         print("\n".join(lines), flush=True)
     if args.no_sweep:

@@ -326,8 +326,8 @@ def compare_with_simulation(params: Params, u_c0, frequencies, *, amplitude: flo
         dict: ``u_c0``, ``frequency`` (P,) and per variant ``<v>_att_sim``, ``<v>_att_lin``,
         ``<v>_phase_sim``, ``<v>_phase_lin`` [rad], ``<v>_att_err`` (relative), ``<v>_phase_err``
         [deg] (linear minus simulated, wrapped), the same with ``_hb`` for the harmonic-balance
-        small-signal response (:func:`wristjax.linear.describing_response`), ``<v>_ok`` (both
-        sides ok) (P,) numpy arrays.
+        small-signal response (:func:`wristjax.linear.describing_response`), ``<v>_hb_converged``
+        (its Newton iteration settled), ``<v>_ok`` (both sides ok) (P,) numpy arrays.
     """
     u = np.asarray(u_c0, float).ravel()
     fr = _check_freq(frequencies)
@@ -352,7 +352,9 @@ def compare_with_simulation(params: Params, u_c0, frequencies, *, amplitude: flo
         d = impedance_at(params, ef, ee, fr, variant=v, k_c=kc if v == "reduced" else None)
         att_lin, ph_lin = d["attenuation"][idx, idx], d["phase"][idx, idx]
         lin = linearise(params, ef, ee, variant=v, k_c=kc if v == "reduced" else None)
-        hb = np.asarray(describing_response(params, lin, fr, variant=v, paired=True)["theta"])
+        dr = describing_response(params, lin, fr, variant=v, paired=True)
+        hb = np.asarray(dr["theta"])
+        out[f"{v}_hb_converged"] = np.asarray(dr["converged"])
         href = np.asarray(_reference_response(params, jnp.asarray(fr, dtp)))
         out[f"{v}_att_hb"] = np.abs(hb / href)
         out[f"{v}_phase_hb"] = np.angle(hb)

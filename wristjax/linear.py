@@ -480,6 +480,7 @@ def _roots_flat(flat, n_roots, n_cheb, n_newton):
 # the small-signal limit at the kinks: harmonic balance of the piecewise-linear model
 # ---------------------------------------------------------------------------------------
 HB_STEP = 1e-6  # h: the model is evaluated at x* + h δx (δx for a 1 N·m drive)
+HB_TOL = 1e-6  # describing_response: converged when the last Newton step changed X by less (relative)
 
 
 def _hb_one(params, lin, e_a, u_h, f, core, n_harm, n_iter):
@@ -590,8 +591,10 @@ def describing_response(params: Params, lin: LinearSystem, frequencies, *, varia
 
     Returns:
         dict with ``theta``, ``omega`` (complex ``B + (F,)``, as in :func:`frequency_response`;
-        ``B`` when ``paired``) and ``change`` (same shape: relative size of the last Newton step;
-        converged when small).
+        ``B`` when ``paired``), ``change`` (same shape: relative size of the last Newton step) and
+        ``converged`` (same shape, bool: ``change`` < :data:`HB_TOL` and finite).  A response that did
+        not converge is not a small-signal response: e.g. at u_c0 = 0 with the defaults, where the
+        rest state's taut-side linearisation is unstable, the Newton steps do not settle.
     """
     check_variant(variant, LINEAR_VARIANTS)
     if not isinstance(frequencies, jax.core.Tracer):
@@ -608,14 +611,15 @@ def describing_response(params: Params, lin: LinearSystem, frequencies, *, varia
         th, om = H["theta"], H["omega"]
         if paired:
             th, om = (x.reshape(-1, f.size)[jnp.arange(f.size), jnp.arange(f.size)].reshape(batch) for x in (th, om))
-        return dict(theta=th, omega=om, change=jnp.zeros(th.shape))
+        return dict(theta=th, omega=om, change=jnp.zeros(th.shape), converged=jnp.ones(th.shape, bool))
     dt = _dtype(params)
     M = params.n_muscles
     uh = jnp.broadcast_to(jnp.asarray(0.0 if u_h is None else u_h, dt), (M,))
     flat = jax.tree.map(lambda v: v.reshape((-1,) + v.shape[len(batch):]), lin)
     th, om, ch = _hb_flat(params, flat, uh, f.astype(dt), variant, int(n_harmonics), int(n_iter), bool(paired))
     shp = batch if paired else batch + f.shape
-    return dict(theta=th.reshape(shp), omega=om.reshape(shp), change=ch.reshape(shp))
+    ch = ch.reshape(shp)
+    return dict(theta=th.reshape(shp), omega=om.reshape(shp), change=ch, converged=jnp.isfinite(ch) & (ch < HB_TOL))
 
 
 @partial(jax.jit, static_argnums=(4, 5, 6, 7))
