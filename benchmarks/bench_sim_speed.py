@@ -1,6 +1,6 @@
 """Speed of the forward simulation against today's main (issue 15 items 1-2), side by side in one run.
 
-Run: ``python -m benchmarks.bench_sim_speed [--old /work/base5] [--rounds 2]``; writes
+Run: ``python -m benchmarks.bench_sim_speed --old BASELINE_CHECKOUT [--rounds 2]``; writes
 ``benchmarks/results/sim_speed.{json,md}``.  Each workload runs in a fresh subprocess, the old code
 (``PYTHONPATH=<old>``) and this checkout alternately (ABAB), so load on the machine hits both alike.
 
@@ -213,7 +213,8 @@ def _spawn(tree: str, name: str) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--old", default="/work/base5")
+    ap.add_argument("--old", required=True,
+                    help="checkout of the baseline commit, e.g. made by `git worktree add --detach ../base 2a8fef0`")
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--only", nargs="*", default=None)
     a = ap.parse_args()
@@ -243,7 +244,7 @@ def _med(rows, key):
 def write_md(res: dict) -> None:
     L = ["# Forward-simulation speed: this branch against today's main, same run (issue 15)", "",
          "Produced by `python -m benchmarks.bench_sim_speed` (protocol in its docstring); old = "
-         "`PYTHONPATH=/work/base5` (main 2a8fef0), new = this checkout, alternated in fresh subprocesses. "
+         "`PYTHONPATH=<baseline checkout>` (main 2a8fef0), new = this checkout, alternated in fresh subprocesses. "
          "2 shared CPU cores under load: ratios are the result, absolute times are not.", ""]
     if "peak" in res:
         L.append(f"CPU float64 peak (2,048² matmul, measured here): {_med(res['peak']['new'], 'gflops'):.1f} GFLOP/s.")
