@@ -494,12 +494,10 @@ def _hb_one(params, lin, e_a, u_h, f, core, n_harm, n_iter):
     s = 1j * w * k
     Hk = jax.vmap(lambda z: jnp.linalg.inv(characteristic_matrix(lin, z)))(s[1:])  # (K, n, n)
     # k = 0: neutral modes (e.g. a slack passive spindle's intrafusal length) leave the mean of an
-    # unobservable state undetermined; the minimum-norm mean is taken.  The barrier orders the SVD
-    # after the LU of Hk: two batched LAPACK calls running at once each wait for the XLA CPU
-    # intra-op pool that the other holds (jaxlib 0.10.2's ParallelBatchMap; seen as a deadlock of
-    # a 20-point table on the 2-core machine, both pool threads blocked in zgesdd/zgetrf).
-    Hk, D0 = jax.lax.optimization_barrier((Hk, characteristic_matrix(lin, s[0])))
-    H0 = jnp.linalg.pinv(D0, rtol=1e-9)
+    # unobservable state undetermined; the minimum-norm mean is taken.  (Batched, this SVD and the
+    # LUs above can meet jaxlib 0.10.2's CPU pool deadlock: README "A jaxlib 0.10.2 hang on 2 cores";
+    # an optimization barrier between them did not prevent it, so none is kept.)
+    H0 = jnp.linalg.pinv(characteristic_matrix(lin, s[0]), rtol=1e-9)
     Hk = jnp.concatenate([H0[None], Hk], axis=0)
     Ek = jnp.exp(-s[:, None] * lin.tau[None, :])  # (K+1, M)
     U = jnp.zeros((K + 1,), Hk.dtype).at[1].set(-1j)  # sin(wt) = Re(-j e^{jwt})
