@@ -114,9 +114,9 @@ def run_suite(quick: bool, only=None) -> dict:
     """Run the selected modules; returns {"machine": ..., "quick": ..., "modules": {name: result}}."""
     import jax
 
-    from wristjax.backend import use_exact_cpu_fusions  # noqa: PLC0415
+    from wristjax.backend import prepare_cpu_backend  # noqa: PLC0415
 
-    use_exact_cpu_fusions()  # before JAX starts its backend (wristjax.backend)
+    prepare_cpu_backend()  # before JAX starts its backend (wristjax.backend)
     jax.config.update("jax_enable_x64", True)  # as the CLI does; modules may use float32 explicitly
     names = discover()
     if only:

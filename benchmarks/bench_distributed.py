@@ -28,9 +28,9 @@ import numpy as np
 
 
 def worker(a) -> None:
-    from wristjax.backend import use_exact_cpu_fusions  # noqa: PLC0415  (XLA_FLAGS before JAX starts)
+    from wristjax.backend import prepare_cpu_backend  # noqa: PLC0415  (XLA_FLAGS before JAX starts)
 
-    use_exact_cpu_fusions()
+    prepare_cpu_backend()
     from wristjax import distributed as D  # noqa: PLC0415
 
     if a.nproc > 1:

@@ -53,9 +53,9 @@ def run(quick: bool = False) -> dict:
     import jax.numpy as jnp
 
     jax.config.update("jax_enable_x64", True)
-    from wristjax.backend import use_exact_cpu_fusions  # noqa: PLC0415
+    from wristjax.backend import prepare_cpu_backend  # noqa: PLC0415
 
-    use_exact_cpu_fusions()
+    prepare_cpu_backend()
     import wristjax as wj
     from wristjax.dynamics import DEFAULT_DT
     from wristjax.tremor.points import batched_points, co_contraction_curve, curve_at

@@ -26,9 +26,9 @@ def run(quick: bool = True) -> dict:
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from wristjax.backend import use_exact_cpu_fusions  # noqa: PLC0415
+    from wristjax.backend import prepare_cpu_backend  # noqa: PLC0415
 
-    use_exact_cpu_fusions()  # before JAX starts its backend (wristjax.backend)
+    prepare_cpu_backend()  # before JAX starts its backend (wristjax.backend)
     import wristjax as wj
 
     from ._shared import random_tremor_inputs

@@ -27,7 +27,7 @@ _BASE_SNIPPET = r"""
 import json, sys, time, jax
 jax.config.update("jax_enable_x64", True)
 import wristjax as wj
-wj.use_exact_cpu_fusions()
+wj.prepare_cpu_backend()
 n, reps = int(sys.argv[1]), int(sys.argv[2])
 f = jax.jit(lambda p: wj.equilibrium_map(p, n))
 p = wj.default_params()
@@ -68,9 +68,9 @@ def run(quick: bool = True, baseline: str | None = None) -> dict:
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from wristjax.backend import use_exact_cpu_fusions  # noqa: PLC0415
+    from wristjax.backend import prepare_cpu_backend  # noqa: PLC0415
 
-    use_exact_cpu_fusions()  # before JAX starts its backend (wristjax.backend)
+    prepare_cpu_backend()  # before JAX starts its backend (wristjax.backend)
     import wristjax as wj
 
     from . import reference_numpy as ref

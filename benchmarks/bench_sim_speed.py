@@ -45,9 +45,9 @@ def _setup():
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from wristjax.backend import use_exact_cpu_fusions
+    from wristjax.backend import prepare_cpu_backend
 
-    use_exact_cpu_fusions()
+    prepare_cpu_backend()
     return jax
 
 

@@ -207,9 +207,9 @@ def run(quick: bool = True) -> dict:
     import jax.numpy as jnp
 
     jax.config.update("jax_enable_x64", True)
-    from wristjax.backend import use_exact_cpu_fusions  # noqa: PLC0415
+    from wristjax.backend import prepare_cpu_backend  # noqa: PLC0415
 
-    use_exact_cpu_fusions()  # before JAX starts its backend (wristjax.backend)
+    prepare_cpu_backend()  # before JAX starts its backend (wristjax.backend)
     import wristjax as wj
     from wristjax.model import channel_to_muscles, net_moment_static
     from wristjax.statics import release_equilibrium

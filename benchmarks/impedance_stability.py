@@ -20,9 +20,9 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from wristjax.backend import use_exact_cpu_fusions  # noqa: E402
+from wristjax.backend import prepare_cpu_backend  # noqa: E402
 
-use_exact_cpu_fusions()  # before JAX starts its backend (wristjax.backend)
+prepare_cpu_backend()  # before JAX starts its backend (wristjax.backend)
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402

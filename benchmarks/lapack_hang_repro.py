@@ -7,9 +7,11 @@ CPU pool then sit in jaxlib's ``ParallelBatchMap`` (``lapack_ztrsm_ffi``), each 
 queued on the pool the other holds (gdb stacks).  Each case runs in a subprocess with a timeout:
 
     python -m benchmarks.lapack_hang_repro [--timeout 40] [--flags "--xla_cpu_multi_thread_eigen=false"]
+    python -m benchmarks.lapack_hang_repro --guard      # the children call wristjax.prepare_cpu_backend()
 
-Prints ``batch B: ok`` or ``batch B: HUNG`` per batch size.  Not part of the test suite (it hangs by
-design).
+Prints ``batch B: ok`` or ``batch B: HUNG`` per batch size.  Without ``--guard`` the children run
+with ``PJRT_NPROC`` removed from their environment (the unguarded case, which hangs by design on
+jaxlib 0.10.x); ``tests/test_backend.py`` runs the guarded child at batch 16.
 """
 
 from __future__ import annotations
@@ -21,6 +23,9 @@ import sys
 
 CHILD = r"""
 import os, sys
+if sys.argv[2] == "guard":
+    import wristjax
+    assert wristjax.prepare_cpu_backend()
 import jax, jax.numpy as jnp
 jax.config.update("jax_enable_x64", True)
 from jax.scipy.linalg import solve_triangular
@@ -47,13 +52,15 @@ def main(argv=None) -> None:
     ap.add_argument("--timeout", type=float, default=40.0)
     ap.add_argument("--flags", default="", help="extra XLA_FLAGS for the child processes")
     ap.add_argument("--batches", default="2,16,64")
+    ap.add_argument("--guard", action="store_true", help="children call wristjax.prepare_cpu_backend() first")
     a = ap.parse_args(argv)
     env = dict(os.environ)
+    env.pop("PJRT_NPROC", None)
     if a.flags:
         env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " " + a.flags).strip()
     for B in (int(b) for b in a.batches.split(",")):
         try:
-            r = subprocess.run([sys.executable, "-c", CHILD, str(B)], env=env, timeout=a.timeout,
+            r = subprocess.run([sys.executable, "-c", CHILD, str(B), "guard" if a.guard else "none"], env=env, timeout=a.timeout,
                                capture_output=True, text=True)
             state = "ok" if "done" in r.stdout else f"failed (rc {r.returncode}): {r.stderr.strip()[-200:]}"
         except subprocess.TimeoutExpired:

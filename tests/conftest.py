@@ -12,9 +12,9 @@ with the 3-muscle defaults reuses the same compiled program.
 
 from __future__ import annotations
 
-from wristjax.backend import use_exact_cpu_fusions
+from wristjax.backend import prepare_cpu_backend
 
-use_exact_cpu_fusions()  # before JAX starts its backend (wristjax.backend)
+prepare_cpu_backend()  # before JAX starts its backend (wristjax.backend)
 
 import jax  # noqa: E402
 

@@ -30,3 +30,27 @@ def test_a_batch_of_4096_right_hand_sides_equals_the_unbatched_one(p3):
     for k in one:
         scale = max(1.0, float(jnp.max(jnp.abs(one[k]))))
         np.testing.assert_allclose(np.asarray(big[k]) - np.asarray(one[k]), 0.0, atol=1e-12 * scale, err_msg=k)
+
+
+def test_the_lapack_pool_guard_is_in_force_for_the_test_session():
+    """On jaxlib 0.10.0-0.11.0 the guard sets a one-thread CPU pool (wristjax.backend, 2)."""
+    if wj.backend.lapack_pool_deadlock_possible():
+        assert os.environ.get("PJRT_NPROC") == "1"
+    assert wj.backend.lapack_pool_deadlock_possible((0, 10, 2))
+    assert not wj.backend.lapack_pool_deadlock_possible((0, 9, 2))
+    assert not wj.backend.lapack_pool_deadlock_possible((0, 11, 1))
+
+
+def test_concurrent_batched_lapack_calls_complete_under_the_guard():
+    """The reproducer's program (8 concurrent batched triangular solves at batch 16), which stops for
+    good at 0 % CPU on jaxlib 0.10.2 with a 2-thread pool, completes in a guarded child process."""
+    import subprocess
+    import sys
+
+    from benchmarks.lapack_hang_repro import CHILD
+
+    env = dict(os.environ)
+    env.pop("PJRT_NPROC", None)
+    r = subprocess.run([sys.executable, "-c", CHILD, "16", "guard"], env=env, timeout=120,
+                       capture_output=True, text=True)
+    assert "done" in r.stdout, r.stderr[-2000:]

@@ -19,8 +19,8 @@ from wristjax import distributed
 WORKER = textwrap.dedent("""
     import json, sys
     import numpy as np
-    from wristjax.backend import use_exact_cpu_fusions
-    use_exact_cpu_fusions()
+    from wristjax.backend import prepare_cpu_backend
+    prepare_cpu_backend()
     from wristjax import distributed as D
     pid, port, out, tremor = int(sys.argv[1]), sys.argv[2], sys.argv[3], sys.argv[4] == "tremor"
     info = D.initialize(f"127.0.0.1:{port}", 2, pid, timeout_s=120)

@@ -4,8 +4,9 @@ Model: Bó, Poignet, Zhang & Ang, "FES-controlled co-contraction strategies for
 pathological tremor compensation" (IROS 2009), with the decisions of MODEL.md.
 The library never changes JAX's global configuration: enable float64 yourself
 (``jax.config.update("jax_enable_x64", True)``) for solves and tests, and call
-:func:`use_exact_cpu_fusions` before the first computation on a CPU (a precision bug of XLA's
-CPU backend in batches of >= 4,096, :mod:`wristjax.backend`).
+:func:`prepare_cpu_backend` before the first computation on a CPU (a precision bug of XLA's
+CPU backend in batches of >= 4,096 and a deadlock of batched LAPACK calls in jaxlib 0.10-0.11,
+:mod:`wristjax.backend`).
 
 Layout (imports run downward only):
 
@@ -22,7 +23,7 @@ Layout (imports run downward only):
 """
 
 from . import physics, signal, solvers  # noqa: F401
-from .backend import use_exact_cpu_fusions
+from .backend import prepare_cpu_backend, use_exact_cpu_fusions
 from .physics import activation, curves, fes, geometry, joint, muscle  # noqa: F401
 from .inputs import PulseTrain, Signal, constant, make_inputs, sampled, sinusoid, sum_of_sinusoids
 from .model import MUSCLE_VARIANTS, SIMULATE_VARIANTS, VARIANTS, State, net_moment_static

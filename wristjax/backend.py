@@ -1,4 +1,6 @@
-"""A guard against a precision bug of XLA's CPU backend (jax/jaxlib 0.10.x), and the flag that avoids it.
+"""Guards against two bugs of XLA's CPU backend in jax/jaxlib 0.10.x: :func:`prepare_cpu_backend`.
+
+**1. Precision** (:func:`use_exact_cpu_fusions`).
 
 Measured (``tests/test_backend.py``): on the CPU, a ``jax.vmap`` batch of 4,096 or more copies of
 the model's right-hand side returns θ̈ with a relative error of ≈ 1e-6 (float32-like; 2e-16 at
@@ -9,9 +11,25 @@ disabling that fusion with ``--xla_cpu_experimental_ynn_fusion_type=`` (an empty
 float64 agreement to rounding.  The flag must be in ``XLA_FLAGS`` before JAX initialises its
 backend (the first computation).
 
+**2. A deadlock of batched LAPACK calls** (:func:`avoid_lapack_pool_deadlock`).  jaxlib 0.10.0 to
+0.11.0 split a *batched* LAPACK call (``jnp.linalg.solve``, ``pinv``, ``solve_triangular``, ... under
+``vmap``) into tasks on XLA's intra-op thread pool and wait for them from a pool thread
+(``ParallelBatchMap`` in ``jaxlib/cpu/lapack_kernels.cc``, added upstream in April 2026 and disabled
+for open-source builds in July 2026, after 0.11.0).  When a compiled program runs as many such calls at
+once as the pool has threads, every thread waits for tasks queued behind the others and the process
+stops for good at 0 % CPU.  On a 2-core machine two concurrent calls suffice: it hung the impedance
+agreement table, ``bench_impedance`` and a test run (gdb stacks: both threads in ``ParallelBatchMap``);
+``python -m benchmarks.lapack_hang_repro`` reproduces it.  With a one-thread pool jaxlib runs the
+batch inline and nothing can wait: ``PJRT_NPROC=1`` (read by XLA's CPU client when the backend
+starts) does that, and the reproducer then completes.  Cost measured on the 2-core machine (best of
+3, alternating runs): the 101² map 1.3-1.6x slower, a 256 x 1 s tremor batch 1.05-1.15x, one
+trajectory unchanged; jax 0.9.2, which has no parallel LAPACK, ran the test suite 1.8x slower than
+0.10.2 with the guard, so pinning it is not the fix.  A user who wants the full pool on a many-core
+machine sets ``PJRT_NPROC`` to the core count (the guard then leaves it alone) and accepts the risk.
+
 The library does not change global configuration on import (as for ``jax_enable_x64``): the CLI,
-the tests, the notebooks and the benchmark scripts call :func:`use_exact_cpu_fusions`; a user
-script calls it first thing (or sets the environment variable).
+the tests, the notebooks and the benchmark scripts call :func:`prepare_cpu_backend`; a user
+script calls it first thing (or sets the environment variables).
 """
 
 from __future__ import annotations
@@ -19,7 +37,8 @@ from __future__ import annotations
 import os
 import warnings
 
-__all__ = ["CPU_FLAG", "use_exact_cpu_fusions", "exact_cpu_fusions_enabled"]
+__all__ = ["CPU_FLAG", "prepare_cpu_backend", "use_exact_cpu_fusions", "exact_cpu_fusions_enabled",
+           "avoid_lapack_pool_deadlock", "lapack_pool_deadlock_possible"]
 
 #: The XLA flag that disables the YNNPACK library fusion of the CPU backend.
 CPU_FLAG = "--xla_cpu_experimental_ynn_fusion_type="
@@ -55,3 +74,58 @@ def use_exact_cpu_fusions() -> bool:
         return False
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + CPU_FLAG).strip()
     return True
+
+
+#: jaxlib releases whose CPU LAPACK kernels run batches on the intra-op pool (module docstring, 2).
+DEADLOCK_JAXLIB = ((0, 10, 0), (0, 11, 0))
+
+
+def _jaxlib_version() -> tuple[int, ...]:
+    from importlib.metadata import PackageNotFoundError, version  # noqa: PLC0415
+
+    try:
+        v = version("jaxlib")
+    except PackageNotFoundError:  # pragma: no cover
+        return ()
+    parts = []
+    for piece in v.split(".")[:3]:
+        digits = "".join(ch for ch in piece if ch.isdigit()) or "0"
+        parts.append(int(digits))
+    return tuple(parts)
+
+
+def lapack_pool_deadlock_possible(jaxlib_version: tuple[int, ...] | None = None) -> bool:
+    """True when the installed (or the given) jaxlib version runs batched LAPACK calls on the pool."""
+    v = _jaxlib_version() if jaxlib_version is None else tuple(jaxlib_version)
+    lo, hi = DEADLOCK_JAXLIB
+    return bool(v) and lo <= v[:3] <= hi
+
+
+def avoid_lapack_pool_deadlock() -> bool:
+    """Set ``PJRT_NPROC=1`` on an affected jaxlib unless the user set it; returns whether the process is safe.
+
+    Call before the first JAX computation (module docstring, 2).  Safe: jaxlib is not affected, or
+    ``PJRT_NPROC`` is 1 (set here or by the user).  A user's other value is kept (returns False).
+    If the backend already runs without it, a ``RuntimeWarning`` says so and it returns False.
+    """
+    if not lapack_pool_deadlock_possible():
+        return True
+    if "PJRT_NPROC" in os.environ:
+        return os.environ["PJRT_NPROC"].strip() == "1"
+    if _backend_started():
+        warnings.warn("wristjax.prepare_cpu_backend() was called after JAX started its backend; on this "
+                      "jaxlib batched LAPACK calls can deadlock the CPU pool (see wristjax.backend): set "
+                      "PJRT_NPROC=1 before the first computation", RuntimeWarning, stacklevel=3)
+        return False
+    os.environ["PJRT_NPROC"] = "1"
+    return True
+
+
+def prepare_cpu_backend() -> bool:
+    """Both CPU guards (module docstring): :func:`use_exact_cpu_fusions` and :func:`avoid_lapack_pool_deadlock`.
+
+    Call first thing, before the first JAX computation; returns whether both are in force.
+    """
+    ok_flag = use_exact_cpu_fusions()
+    ok_pool = avoid_lapack_pool_deadlock()
+    return ok_flag and ok_pool

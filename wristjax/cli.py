@@ -17,7 +17,7 @@ from pathlib import Path
 
 import jax
 
-from .backend import use_exact_cpu_fusions
+from .backend import prepare_cpu_backend
 from .commands._common import PRE, add_shared_options, merge_shared
 from .progress import enable_console
 from .provenance import version
@@ -49,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     """Run the CLI on ``argv`` (default ``sys.argv[1:]``); returns the exit code (0 ok, 1 a failed fit,
     2 bad input or a meaningless result, 130 interrupted).  argparse's own errors exit with 2."""
-    use_exact_cpu_fusions()  # before JAX starts its backend (wristjax.backend)
+    prepare_cpu_backend()  # before JAX starts its backend (wristjax.backend)
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
