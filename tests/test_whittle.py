@@ -216,8 +216,8 @@ def test_periodogram_covariance_against_the_dense_formula_and_monte_carlo():
     assert np.max(np.abs(R[off])) > 0.05  # bins of a 48-sample segment are correlated (the largest ~0.1 here)
 
 
-@pytest.mark.slow  # its jax.jacfwd runs batched LAPACK solves side by side: it hung a fresh-clone run once
-# (jaxlib 0.10.2 pool deadlock, README "A jaxlib 0.10.2 hang on 2 cores"); in the slow set until that is fixed
+# its jax.jacfwd runs batched LAPACK solves side by side: it hung a fresh-clone run once, before the
+# pool guard of wristjax.backend (README "A jaxlib 0.10.x deadlock on 2 cores")
 def test_residual_jacobian_by_the_chain_rule_equals_forward_mode(passive_case):
     """The LM's ∂r/∂z (slope · ∂log Ī/∂x · dx/dz from one compiled evaluation) equals jax.jacfwd of the
     deviance residuals of the expected periodogram, and Σ_b g_b (the sandwich's block scores) is -∂ℓ/∂x."""
