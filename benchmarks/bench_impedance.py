@@ -56,7 +56,8 @@ def _small_signal_fn(hb: bool):
     # the harmonic balance one variant per compiled call, the reference response in its own call:
     # two batched LAPACK calls running at once in one program (zgesdd of the harmonic balance and
     # zgetrf of another variant or of the reference) deadlocked the 2-thread XLA CPU pool twice
-    # (jaxlib 0.10.2; README "A jaxlib 0.10.2 hang on 2 cores"), so each program is a chain
+    # (jaxlib 0.10.2, before the pool guard of wristjax.backend; README "A jaxlib 0.10.x deadlock on
+    # 2 cores"), so each program is a chain
 
     def ref_fn(p, f):
         z = jnp.zeros((), f.dtype)

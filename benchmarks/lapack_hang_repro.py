@@ -1,4 +1,4 @@
-"""Reproducer of the jaxlib 0.10.2 CPU hang (README "A jaxlib 0.10.2 hang on 2 cores").
+"""Reproducer of the jaxlib 0.10.2 CPU hang (README "A jaxlib 0.10.x deadlock on 2 cores"; the pool guard of wristjax.backend now prevents it).
 
 One compiled program with 8 independent *batched* triangular solves (complex128, 40 × 40), each
 after an elementwise kernel large enough for XLA to parallelise: on the 2-core machine it stops at

@@ -495,8 +495,8 @@ def _hb_one(params, lin, e_a, u_h, f, core, n_harm, n_iter):
     Hk = jax.vmap(lambda z: jnp.linalg.inv(characteristic_matrix(lin, z)))(s[1:])  # (K, n, n)
     # k = 0: neutral modes (e.g. a slack passive spindle's intrafusal length) leave the mean of an
     # unobservable state undetermined; the minimum-norm mean is taken.  (Batched, this SVD and the
-    # LUs above can meet jaxlib 0.10.2's CPU pool deadlock: README "A jaxlib 0.10.2 hang on 2 cores";
-    # an optimization barrier between them did not prevent it, so none is kept.)
+    # LUs above deadlocked jaxlib 0.10.2's 2-thread CPU pool; wristjax.backend.prepare_cpu_backend
+    # prevents that with a one-thread pool, README "A jaxlib 0.10.x deadlock on 2 cores".)
     H0 = jnp.linalg.pinv(characteristic_matrix(lin, s[0]), rtol=1e-9)
     Hk = jnp.concatenate([H0[None], Hk], axis=0)
     Ek = jnp.exp(-s[:, None] * lin.tau[None, :])  # (K+1, M)
