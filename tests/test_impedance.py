@@ -72,22 +72,21 @@ def test_static_limit_at_the_taut_spindle_kink(p3, curve):
     rest exactly at the slack threshold l_if = 1 and the CE velocities at the force-velocity kink.
     The averaged Jacobian then misses the static stiffness (by ~1e-3 relative: its one-sided rows are
     not proportional), but the kink-exact small-signal response (harmonic balance) tends to k_total
-    as f -> 0 where it converges (u_c0 = 0.03: to 2e-7), and the static moment itself is
-    differentiable there (central FD = implicit).  At u_c0 = 0 it does not converge: flagged."""
+    as f -> 0 (u_c0 = 0: to 3e-8; 0.03: to 2e-7), and the static moment itself is differentiable
+    there (central FD = implicit).  Newton's iterates on the piecewise-linear problem can cycle: at
+    u_c0 = 0 the 6-step run ends on a step of 85 and its best residual is 2.6e-5, so it is flagged."""
     u = jnp.array([0.0, 0.03])
     ef, ee = wj.f0(curve, u)
     lin = L.linearise(p3, ef, ee, variant="full")
     fd = wj.solve_equilibrium(p3, ef, ee, variant="full", stiffness_method="fd", fd_step=1e-5)
     np.testing.assert_allclose(np.asarray(fd.k_total), np.asarray(lin.k_static), rtol=1e-7)
-    hb = L.describing_response(p3, lin, jnp.array([1e-3]), variant="full")
+    hb = L.describing_response(p3, lin, jnp.array([1e-3]), variant="full")  # default: 12 Newton steps
     z_hb = 1.0 / np.abs(np.asarray(hb["theta"])[:, 0])
-    conv = np.asarray(hb["converged"])[:, 0]
-    # u_c0 = 0.03: the harmonic balance settles and meets the static stiffness to the issue's 1e-6
-    assert conv[1] and float(np.asarray(hb["change"])[1, 0]) < 1e-8
-    np.testing.assert_allclose(z_hb[1], float(lin.k_static[1]), rtol=1e-6)
-    # u_c0 = 0: the taut side's linearisation is unstable (README), the Newton steps do not settle,
-    # and the response is flagged, not a number to trust (it once passed a 2e-5 check by chance)
-    assert not conv[0]
+    assert np.all(np.asarray(hb["converged"])[:, 0]) and np.all(np.asarray(hb["residual"])[:, 0] < 1e-6)
+    np.testing.assert_allclose(z_hb, np.asarray(lin.k_static), rtol=1e-6)  # the issue's 1e-6, both points
+    # too few steps at u_c0 = 0: flagged, not a number to trust (it once passed a 2e-5 check by chance)
+    short = L.describing_response(p3, lin, jnp.array([1e-3]), variant="full", n_iter=6)
+    assert not bool(np.asarray(short["converged"])[0, 0]) and float(np.asarray(short["residual"])[0, 0]) > 1e-6
     z_lin = 1.0 / np.real(np.asarray(L.frequency_response(lin, jnp.array([0.0]))["theta"])[:, 0])
     assert np.all(np.abs(z_lin / np.asarray(lin.k_static) - 1) > 1e-4)  # the averaged Jacobian's known miss
 

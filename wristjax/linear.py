@@ -480,7 +480,7 @@ def _roots_flat(flat, n_roots, n_cheb, n_newton):
 # the small-signal limit at the kinks: harmonic balance of the piecewise-linear model
 # ---------------------------------------------------------------------------------------
 HB_STEP = 1e-6  # h: the model is evaluated at x* + h δx (δx for a 1 N·m drive)
-HB_TOL = 1e-6  # describing_response: converged when the last Newton step changed X by less (relative)
+HB_TOL = 1e-6  # describing_response: converged when the fixed-point residual |G(X) - X| / |X| is below
 
 
 def _hb_one(params, lin, e_a, u_h, f, core, n_harm, n_iter):
@@ -556,15 +556,26 @@ def _hb_one(params, lin, e_a, u_h, f, core, n_harm, n_iter):
         Jm = eye - jax.vmap(dG, out_axes=1)(eye)
         r = pack(solve(*remainder(X)) - X)
         Xn = X + unpack(jnp.linalg.solve(Jm, r))
-        return Xn, jnp.max(jnp.abs(Xn - X)) / jnp.max(jnp.abs(Xn))
+        return Xn, (X, jnp.max(jnp.abs(r)) / jnp.max(jnp.abs(X)), jnp.max(jnp.abs(Xn - X)) / jnp.max(jnp.abs(Xn)))
+
+    def residual(X):
+        return jnp.max(jnp.abs(solve(*remainder(X)) - X)) / jnp.max(jnp.abs(X))
 
     X = solve(jnp.zeros((K + 1, n), Hk.dtype), jnp.zeros((K + 1, M), Hk.dtype))
-    X, change = jax.lax.scan(newton, X, None, length=n_iter)
-    return 1j * X[1, 0], 1j * X[1, 1], change[-1]
+    X_last, (Xs, res, change) = jax.lax.scan(newton, X, None, length=n_iter)
+    # N is piecewise linear, so Newton's iterates can cycle between switching patterns instead of
+    # settling: keep the iterate with the smallest fixed-point residual |G(X) - X| / |X| (the last
+    # one included), not simply the last
+    Xs = jnp.concatenate([Xs, X_last[None]], axis=0)
+    res = jnp.concatenate([res, residual(X_last)[None]])
+    res = jnp.where(jnp.isfinite(res), res, jnp.inf)
+    i = jnp.argmin(res)
+    Xb = Xs[i]
+    return 1j * Xb[1, 0], 1j * Xb[1, 1], res[i], change[-1]
 
 
 def describing_response(params: Params, lin: LinearSystem, frequencies, *, variant: str = "full", u_h=None,
-                        n_harmonics: int = 8, n_iter: int = 6, paired: bool = False) -> dict:
+                        n_harmonics: int = 8, n_iter: int = 12, paired: bool = False) -> dict:
     """Small-signal fundamental response M_e -> θ, ω including the kinks (harmonic balance).
 
     At rest the model sits on kinks (module docstring), so its small-signal response is
@@ -589,10 +600,12 @@ def describing_response(params: Params, lin: LinearSystem, frequencies, *, varia
 
     Returns:
         dict with ``theta``, ``omega`` (complex ``B + (F,)``, as in :func:`frequency_response`;
-        ``B`` when ``paired``), ``change`` (same shape: relative size of the last Newton step) and
-        ``converged`` (same shape, bool: ``change`` < :data:`HB_TOL` and finite).  A response that did
-        not converge is not a small-signal response: e.g. at u_c0 = 0 with the defaults, where the
-        rest state's taut-side linearisation is unstable, the Newton steps do not settle.
+        ``B`` when ``paired``), ``residual`` (same shape: the relative fixed-point residual
+        max |G(X) - X| / max |X| of the returned iterate, the one with the smallest residual among
+        the ``n_iter`` + 1 Newton iterates: on this piecewise-linear problem Newton's steps can cycle
+        between switching patterns), ``change`` (relative size of the last Newton step) and
+        ``converged`` (bool: ``residual`` < :data:`HB_TOL` and finite).  A response that did not
+        converge is not a small-signal response and is flagged, never to be used as one.
     """
     check_variant(variant, LINEAR_VARIANTS)
     if not isinstance(frequencies, jax.core.Tracer):
@@ -609,15 +622,17 @@ def describing_response(params: Params, lin: LinearSystem, frequencies, *, varia
         th, om = H["theta"], H["omega"]
         if paired:
             th, om = (x.reshape(-1, f.size)[jnp.arange(f.size), jnp.arange(f.size)].reshape(batch) for x in (th, om))
-        return dict(theta=th, omega=om, change=jnp.zeros(th.shape), converged=jnp.ones(th.shape, bool))
+        return dict(theta=th, omega=om, residual=jnp.zeros(th.shape), change=jnp.zeros(th.shape),
+                    converged=jnp.ones(th.shape, bool))
     dt = _dtype(params)
     M = params.n_muscles
     uh = jnp.broadcast_to(jnp.asarray(0.0 if u_h is None else u_h, dt), (M,))
     flat = jax.tree.map(lambda v: v.reshape((-1,) + v.shape[len(batch):]), lin)
-    th, om, ch = _hb_flat(params, flat, uh, f.astype(dt), variant, int(n_harmonics), int(n_iter), bool(paired))
+    th, om, res, ch = _hb_flat(params, flat, uh, f.astype(dt), variant, int(n_harmonics), int(n_iter), bool(paired))
     shp = batch if paired else batch + f.shape
-    ch = ch.reshape(shp)
-    return dict(theta=th.reshape(shp), omega=om.reshape(shp), change=ch, converged=jnp.isfinite(ch) & (ch < HB_TOL))
+    res, ch = res.reshape(shp), ch.reshape(shp)
+    return dict(theta=th.reshape(shp), omega=om.reshape(shp), residual=res, change=ch,
+                converged=jnp.isfinite(res) & (res < HB_TOL))
 
 
 @partial(jax.jit, static_argnums=(4, 5, 6, 7))
