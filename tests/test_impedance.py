@@ -72,23 +72,28 @@ def test_static_limit_at_the_taut_spindle_kink(p3, curve):
     rest exactly at the slack threshold l_if = 1 and the CE velocities at the force-velocity kink.
     The averaged Jacobian then misses the static stiffness (by ~1e-3 relative: its one-sided rows are
     not proportional), but the kink-exact small-signal response (harmonic balance) tends to k_total
-    as f -> 0 (u_c0 = 0: to 3e-8; 0.03: to 2e-7), and the static moment itself is differentiable
-    there (central FD = implicit).  Newton's iterates on the piecewise-linear problem can cycle: at
-    u_c0 = 0 the 6-step run ends on a step of 85 and its best residual is 2.6e-5, so it is flagged."""
-    u = jnp.array([0.0, 0.03])
+    as f -> 0 (u_c0 = 0: to 3e-8 at 1 mHz), and the static moment itself is differentiable there
+    (central FD = implicit).  Newton's iterates on the piecewise-linear problem can cycle: at u_c0 = 0
+    and 0.1 mHz the best of 12 steps keeps a residual of 4.8e-5, so it is flagged."""
+    u = jnp.array([0.0, 0.03, 0.1, 1.0])
     ef, ee = wj.f0(curve, u)
     lin = L.linearise(p3, ef, ee, variant="full")
     fd = wj.solve_equilibrium(p3, ef, ee, variant="full", stiffness_method="fd", fd_step=1e-5)
     np.testing.assert_allclose(np.asarray(fd.k_total), np.asarray(lin.k_static), rtol=1e-7)
-    hb = L.describing_response(p3, lin, jnp.array([1e-3]), variant="full")  # default: 12 Newton steps
-    z_hb = 1.0 / np.abs(np.asarray(hb["theta"])[:, 0])
-    assert np.all(np.asarray(hb["converged"])[:, 0]) and np.all(np.asarray(hb["residual"])[:, 0] < 1e-6)
-    np.testing.assert_allclose(z_hb, np.asarray(lin.k_static), rtol=1e-6)  # the issue's 1e-6, both points
-    # too few steps at u_c0 = 0: flagged, not a number to trust (it once passed a 2e-5 check by chance)
-    short = L.describing_response(p3, lin, jnp.array([1e-3]), variant="full", n_iter=6)
-    assert not bool(np.asarray(short["converged"])[0, 0]) and float(np.asarray(short["residual"])[0, 0]) > 1e-6
-    z_lin = 1.0 / np.real(np.asarray(L.frequency_response(lin, jnp.array([0.0]))["theta"])[:, 0])
-    assert np.all(np.abs(z_lin / np.asarray(lin.k_static) - 1) > 1e-4)  # the averaged Jacobian's known miss
+    k = np.asarray(lin.k_static)
+    # default: 12 Newton steps; at 1 mHz for u_c0 = 0 and 0.03, at 0.1 mHz for 0.03 and above (there
+    # |Z(1 mHz)| is still 3e-6 above Z(0): a finite-frequency effect, 5e-8 at 0.1 mHz)
+    hb = L.describing_response(p3, lin, jnp.array([1e-3, 1e-4]), variant="full")
+    res, conv = np.asarray(hb["residual"]), np.asarray(hb["converged"])
+    z_hb = 1.0 / np.abs(np.asarray(hb["theta"]))
+    for j, idx in ((0, [0, 1]), (1, [1, 2, 3])):
+        assert np.all(conv[idx, j]) and np.all(res[idx, j] < 1e-6)
+        np.testing.assert_allclose(z_hb[idx, j], k[idx], rtol=1e-6)  # the issue's 1e-6
+    # at u_c0 = 0 and 0.1 mHz Newton's iterates cycle (best residual 4.8e-5): flagged, not a number to
+    # trust (the old test once passed a 2e-5 check on such an unsettled response by chance)
+    assert not conv[0, 1] and res[0, 1] > 1e-6
+    z_lin = 1.0 / np.real(np.asarray(L.frequency_response(lin, jnp.array([0.0]))["theta"])[:2, 0])
+    assert np.all(np.abs(z_lin / k[:2] - 1) > 1e-4)  # the averaged Jacobian's known miss below u_c0 = 0.08
 
 
 def test_paired_describing_response_is_the_diagonal(p3, lin_simp):
