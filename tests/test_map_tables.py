@@ -83,6 +83,8 @@ def test_tables_equal_the_scan_path_on_random_parameters():
         _assert_same(fa(p), fb(p))
 
 
+@pytest.mark.slow  # compiles the float32 scan path too (~14 s); the default float32 map is checked against
+# float64 in tests/test_equilibrium.py::test_float32_map_uses_a_dtype_aware_tolerance
 def test_float32_tables_equal_float32_scan_statuses():
     p32 = wj.default_params(dtype=jnp.float32)
     a, b = wj.equilibrium_map(p32, 11, method="scan"), wj.equilibrium_map(p32, 11)
