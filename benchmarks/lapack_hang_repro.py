@@ -60,8 +60,8 @@ def main(argv=None) -> None:
         env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " " + a.flags).strip()
     for B in (int(b) for b in a.batches.split(",")):
         try:
-            r = subprocess.run([sys.executable, "-c", CHILD, str(B), "guard" if a.guard else "none"], env=env, timeout=a.timeout,
-                               capture_output=True, text=True)
+            r = subprocess.run([sys.executable, "-c", CHILD, str(B), "guard" if a.guard else "none"], env=env,
+                               timeout=a.timeout, capture_output=True, text=True)
             state = "ok" if "done" in r.stdout else f"failed (rc {r.returncode}): {r.stderr.strip()[-200:]}"
         except subprocess.TimeoutExpired:
             state = f"HUNG (no result in {a.timeout:g} s)"

@@ -26,7 +26,7 @@ jax.config.update("jax_enable_x64", True)   # the library never flips this itsel
 import numpy as np
 import matplotlib.pyplot as plt
 import wristjax as wj
-wj.prepare_cpu_backend()   # XLA CPU precision guard (wristjax.backend); before any computation
+wj.prepare_cpu_backend()   # XLA CPU guards (wristjax.backend); before any computation
 
 QUICK = os.environ.get("WRISTJAX_NOTEBOOK_QUICK", "0") == "1"  # smoke-test sizes (tests/test_notebooks.py)
 params = wj.default_params()                                     # FCR, ECRL, ECRB (MODEL.md §8)

@@ -74,7 +74,7 @@ def test_static_limit_at_the_taut_spindle_kink(p3, curve):
     not proportional), but the kink-exact small-signal response (harmonic balance) tends to k_total
     as f -> 0 (u_c0 = 0: to 3e-8 at 1 mHz), and the static moment itself is differentiable there
     (central FD = implicit).  Newton's iterates on the piecewise-linear problem can cycle: at u_c0 = 0
-    and 0.1 mHz the best of 12 steps keeps a residual of 4.8e-5, so it is flagged."""
+    and 0.1 mHz the best of 12 steps keeps a residual of 4.9e-5, so it is flagged."""
     u = jnp.array([0.0, 0.03, 0.1, 1.0])
     ef, ee = wj.f0(curve, u)
     lin = L.linearise(p3, ef, ee, variant="full")
@@ -89,7 +89,7 @@ def test_static_limit_at_the_taut_spindle_kink(p3, curve):
     for j, idx in ((0, [0, 1]), (1, [1, 2, 3])):
         assert np.all(conv[idx, j]) and np.all(res[idx, j] < 1e-6)
         np.testing.assert_allclose(z_hb[idx, j], k[idx], rtol=1e-6)  # the issue's 1e-6
-    # at u_c0 = 0 and 0.1 mHz Newton's iterates cycle (best residual 4.8e-5): flagged, not a number to
+    # at u_c0 = 0 and 0.1 mHz Newton's iterates cycle (best residual 4.9e-5): flagged, not a number to
     # trust (the old test once passed a 2e-5 check on such an unsettled response by chance)
     assert not conv[0, 1] and res[0, 1] > 1e-6
     z_lin = 1.0 / np.real(np.asarray(L.frequency_response(lin, jnp.array([0.0]))["theta"])[:2, 0])

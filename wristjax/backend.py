@@ -23,8 +23,8 @@ agreement table, ``bench_impedance`` and a test run (gdb stacks: both threads in
 batch inline and nothing can wait: ``PJRT_NPROC=1`` (read by XLA's CPU client when the backend
 starts) does that, and the reproducer then completes.  Cost measured on the 2-core machine (best of
 3, alternating runs): the 101² map 1.3-1.6x slower, a 256 x 1 s tremor batch 1.05-1.15x, one
-trajectory unchanged within noise; jax 0.9.2, which has no parallel LAPACK, ran the test suite 1.8x slower than
-0.10.2 with the guard, so pinning it is not the fix.  A user who wants the full pool on a many-core
+trajectory unchanged within noise.  jax 0.9.2, which has no parallel LAPACK, ran the default test suite in
+1,198 s against 545 s for 0.10.2 with the guard (same machine, one process), so pinning it is not the fix.  A user who wants the full pool on a many-core
 machine sets ``PJRT_NPROC`` to the core count (the guard then leaves it alone) and accepts the risk.
 
 The library does not change global configuration on import (as for ``jax_enable_x64``): the CLI,

@@ -539,6 +539,11 @@ def _hb_one(params, lin, e_a, u_h, f, core, n_harm, n_iter):
     def unpack(z):
         return (z[:z.size // 2] + 1j * z[z.size // 2:]).reshape(shape)
 
+    def fixed_point_residual(X):
+        """G(X) - X and its relative size max |G(X) - X| / max |X|."""
+        d = solve(*remainder(X)) - X
+        return d, jnp.max(jnp.abs(d)) / jnp.max(jnp.abs(X))
+
     def newton(X, _):
         # Newton on X = G(X) := solve(remainder(X)).  N is piecewise linear in X (h -> 0), so its
         # derivative is the model's Jacobian at each time sample: (I - G') δ = G(X) - X with
@@ -554,12 +559,9 @@ def _hb_one(params, lin, e_a, u_h, f, core, n_harm, n_iter):
 
         eye = jnp.eye(2 * (K + 1) * n, dtype=x0.dtype)
         Jm = eye - jax.vmap(dG, out_axes=1)(eye)
-        r = pack(solve(*remainder(X)) - X)
-        Xn = X + unpack(jnp.linalg.solve(Jm, r))
-        return Xn, (X, jnp.max(jnp.abs(r)) / jnp.max(jnp.abs(X)), jnp.max(jnp.abs(Xn - X)) / jnp.max(jnp.abs(Xn)))
-
-    def residual(X):
-        return jnp.max(jnp.abs(solve(*remainder(X)) - X)) / jnp.max(jnp.abs(X))
+        d, rel = fixed_point_residual(X)
+        Xn = X + unpack(jnp.linalg.solve(Jm, pack(d)))
+        return Xn, (X, rel, jnp.max(jnp.abs(Xn - X)) / jnp.max(jnp.abs(Xn)))
 
     X = solve(jnp.zeros((K + 1, n), Hk.dtype), jnp.zeros((K + 1, M), Hk.dtype))
     X_last, (Xs, res, change) = jax.lax.scan(newton, X, None, length=n_iter)
@@ -567,7 +569,7 @@ def _hb_one(params, lin, e_a, u_h, f, core, n_harm, n_iter):
     # settling: keep the iterate with the smallest fixed-point residual |G(X) - X| / |X| (the last
     # one included), not simply the last
     Xs = jnp.concatenate([Xs, X_last[None]], axis=0)
-    res = jnp.concatenate([res, residual(X_last)[None]])
+    res = jnp.concatenate([res, fixed_point_residual(X_last)[1][None]])
     res = jnp.where(jnp.isfinite(res), res, jnp.inf)
     i = jnp.argmin(res)
     Xb = Xs[i]
