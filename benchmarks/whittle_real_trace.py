@@ -1,6 +1,7 @@
 """The real watch trace: load_imu -> detect_episodes -> Whittle drive fit -> spectrum check (issue 14 item 4).
 
-Run:  ``python benchmarks/whittle_real_trace.py [variant] [max_offset_hz]``  (default ``full`` and 0.75)
+Run:  ``python benchmarks/whittle_real_trace.py [variant] [max_offset_hz] [free]``  (default ``full``, 0.75 and
+the no-FES default free names; ``free`` a comma-separated list, e.g. ``drive_f0,drive_half_width,drive_rms,gyro_noise,b_p``)
 from the repository root, beside ``../shared/data/paradigma_ppp_watch/``; writes
 ``benchmarks/results/whittle_real_trace_<variant>.json`` and ``whittle_real_trace_<variant>.png``.
 
@@ -44,7 +45,7 @@ OUT = Path(__file__).resolve().parent / "results"
 BAND = (3.0, 12.0)
 
 
-def main(variant="full", max_offset=0.75):
+def main(variant="full", max_offset=0.75, free=None):
     t0 = time.time()
     imu = wj.load_imu(REAL)
     eps = wj.detect_episodes(imu.t, imu.rate)
@@ -55,12 +56,13 @@ def main(variant="full", max_offset=0.75):
     segs = wj.episode_segments(keep)
     with warnings.catch_warnings(record=True) as w:
         warnings.simplefilter("always")
-        res = wj.fit_whittle(imu, segments=segs, variant=variant, band=BAND, progress=print)
+        res = wj.fit_whittle(imu, segments=segs, variant=variant, band=BAND, progress=print, free=free)
     chk = wj.spectrum_check(res, imu.t, imu.rate)
     OUT.mkdir(parents=True, exist_ok=True)
+    tag = variant + ("" if free is None else "_" + "_".join(n for n in free if not n.startswith(("drive", "gyro"))))
     plot_whittle_spectrum(chk, title=f"paradigma_ppp_watch: {len(segs)} tremor episodes, variant {variant}",
-                          path=OUT / f"whittle_real_trace_{variant}.png")
-    out = dict(variant=variant, axis=dict(label=imu.axis.label, tremor_power_fraction=imu.axis.tremor_power_fraction),
+                          path=OUT / f"whittle_real_trace_{tag}.png")
+    out = dict(variant=variant, free=list(res.names), axis=dict(label=imu.axis.label, tremor_power_fraction=imu.axis.tremor_power_fraction),
                episodes=[dict(t_start_s=e.t_start_s, t_end_s=e.t_end_s, peak_frequency_hz=e.peak_frequency_hz,
                               rms_rad_s=e.rms_rad_s) for e in eps.episodes],
                median_frame_peak_hz=med, max_offset_hz=max_offset, band_hz=list(BAND),
@@ -73,11 +75,12 @@ def main(variant="full", max_offset=0.75):
                warnings=[str(x.message) for x in w], wall_s=time.time() - t0, fit_wall_s=res.wall_time,
                first_step_s=res.first_step_time, stderr_by_method={k: dict(zip(res.names, map(float, v)))
                                                                    for k, v in res.extra["stderr_by_method"].items()})
-    (OUT / f"whittle_real_trace_{variant}.json").write_text(json.dumps(out, indent=1, default=float))
+    (OUT / f"whittle_real_trace_{tag}.json").write_text(json.dumps(out, indent=1, default=float))
     print(res.summary())
     print(res.table())
     print(json.dumps({k: out[k] for k in ("peak_measured_hz", "peak_model_hz", "band_power_ratio", "wall_s")}))
 
 
 if __name__ == "__main__":
-    main(sys.argv[1] if len(sys.argv) > 1 else "full", float(sys.argv[2]) if len(sys.argv) > 2 else 0.75)
+    main(sys.argv[1] if len(sys.argv) > 1 else "full", float(sys.argv[2]) if len(sys.argv) > 2 else 0.75,
+         sys.argv[3].split(",") if len(sys.argv) > 3 else None)

@@ -437,9 +437,10 @@ fig = plot_episodes(episodes, imu.t, imu.rate, title=TRACE.name)'''),
     md("""## 2. The tremor drive: a Whittle fit on the dominant tremor state
 
 With no FES condition the recording cannot identify the muscles (J, the F0 scales, k_p, b_p and the
-drive's rms scale together; the data give only |H_ω|² S_drive at the rest posture), so the muscle and
-joint parameters stay the defaults and only the drive's f0, half-width, rms and the gyroscope noise are
-fitted (`wristjax.fit_whittle`, debiased Whittle likelihood over 3–12 Hz; sandwich standard errors with
+drive's rms scale together; the data give only |H_ω|² S_drive at the rest posture), so J, the muscles
+and k_p stay the defaults and the drive's f0, half-width, rms, the gyroscope noise and the passive joint
+damping b_p are fitted (with J held, b_p sets the width of the rest posture's own resonance, which the
+drive cannot imitate) (`wristjax.fit_whittle`, debiased Whittle likelihood over 3–12 Hz; sandwich standard errors with
 the exact covariance of the periodogram bins).  The patient's peak moves between episodes (3–6.5 Hz),
 and one stationary drive has one peak: the fit uses the episodes whose peak lies within 0.75 Hz of the
 median frame peak (`dominant_episodes`), as `wristjax prescribe` does."""),
@@ -463,14 +464,17 @@ fig = plot_whittle_spectrum(check, title=f"{len(segments)} episodes of the domin
 `wristjax.prescribe` finds the smallest co-contraction u_c0 on the zero-torque curve whose linearised
 response reduces the tremor-band rate rms by the target (50 %), inverts the recruitment model for the
 pulse amplitudes, and turns a covariance into an interval: here the Whittle covariance of the drive
-together with an *assumed* 20 % uncertainty on the F0 scale, k_p and b_p (population spread, not
-measured: this trace cannot tell), as `wristjax prescribe --prior-se 0.2` does."""),
+together with an *assumed* 20 % uncertainty on the F0 scale and k_p (population spread, not measured:
+this trace cannot tell), as `wristjax prescribe --prior-se 0.2` does."""),
     code('''\
-est = np.array([1.0, float(params.joint.k_p), float(params.joint.b_p)])
-names = ["F0", "k_p", "b_p"] + whittle.names
+value = {"F0": 1.0, "k_p": float(params.joint.k_p), "b_p": float(params.joint.b_p)}
+prior = [n for n in value if n not in whittle.names]   # b_p is fitted: its error comes from the fit
+est = np.array([value[n] for n in prior])
+names = prior + whittle.names
+k = len(prior)
 cov = np.zeros((len(names), len(names)))
-cov[:3, :3] = np.diag((0.2 * est) ** 2)
-cov[3:, 3:] = whittle.cov
+cov[:k, :k] = np.diag((0.2 * est) ** 2)
+cov[k:, k:] = whittle.cov
 covariance = dict(names=names, estimates=np.concatenate([est, whittle.estimates]), cov=cov)
 pres = wj.prescribe(whittle.params, whittle.drive, covariance=covariance, variant=VARIANT,
                     n_u=21 if QUICK else 41, n_samples=8 if QUICK else 64)
@@ -492,17 +496,18 @@ plt.xlabel("u_c0 on C0"); plt.ylabel("reduction of tremor-band rate rms"); plt.l
 On the shipped trace the detector finds ten tremor episodes (peaks 3.1–6.4 Hz); four of them (128–134 s,
 196–236 s in two pieces, 311–365 s; peaks 4.8–5.1 Hz) form the dominant tremor state around the median
 frame peak 5.2 Hz, and the drive is fitted to those (the others peak 0.8–2.1 Hz away).  With the
-default muscles and the full model the Whittle fit gives a broad drive: f0 5.89 ± 0.07 Hz, half-width
-1.08 ± 0.09 Hz, rms 2.33 ± 0.06 mN·m, gyroscope noise 0.025 rad/s.  Its predicted spectrum has the
-measured 3–8 Hz power (ratio 1.07) but a flat top from 3.5 to 5.5 Hz, whose highest point (5.44 Hz) is
-0.50 Hz above the measured 4.94 Hz peak: the default wrist's own rest resonance near 3.6 Hz adds a
-second hump that one drive resonance cannot remove, and a trace without FES cannot correct the muscles.
-The model predicts that a co-contraction u_c0 ≈ 0.13 on the zero-torque curve (flexor and extensor
-excitations ≈ 0.15 and 0.10, about 17 and 16 mA at 250 µs and 40 Hz) halves the tremor-band
-angular-rate rms, interval roughly 24–65 % (`wristjax prescribe`, 32 draws).  That interval is mostly
-the *assumed* 20 % prior on F0, k_p and b_p (the drive's own errors are a few per cent); the small-signal
-response and the single-resonance drive are the other assumptions.  A recording with at least one FES
-condition, fitted with `wristjax.fit_whittle`, is what would identify the muscles and narrow it."""),
+default muscles and the full model the Whittle fit (`wristjax prescribe`) gives a broad drive: f0
+5.38 ± 0.24 Hz, half-width 1.36 ± 0.13 Hz, rms 3.0 ± 0.4 mN·m, gyroscope noise 0.022 rad/s, and a
+passive joint damping b_p = 0.051 ± 0.014 N·m·s/rad, 2.5 times the default 0.02: the measured spectrum
+has a dip near 3.5 Hz where the default wrist has its own rest resonance, and only more joint damping
+flattens it (held at the default, the fitted spectrum had two humps and peaked 0.5 Hz too high).  The
+predicted spectrum peaks at 4.94 Hz as measured and has the measured 3–8 Hz power (ratio 1.04).  The
+model predicts that a co-contraction u_c0 ≈ 0.12 on the zero-torque curve (flexor and extensor
+excitations ≈ 0.14 and 0.09, about 17 and 16 mA at 250 µs and 40 Hz) halves the tremor-band
+angular-rate rms, interval roughly 38–59 % (32 draws).  That interval comes from the fitted errors and
+the *assumed* 20 % prior on F0 and k_p; the small-signal response, the default muscles and the
+single-resonance drive are the other assumptions.  A recording with at least one FES condition, fitted
+with `wristjax.fit_whittle`, is what would identify the muscles and narrow it."""),
 ]
 
 

@@ -212,7 +212,7 @@ def test_lm_step_bound_and_stopping_rule(passive_recs):
     rec = passive_recs[0]
     p0 = TRUE_PARAMS.replace(J=float(TRUE_PARAMS.joint.J) * 1.6, b_p=float(TRUE_PARAMS.joint.b_p) * 0.5)
     res = fit(rec, p0, free=["J", "b_p", "bias"], drive0=dict(tremor_amplitude=0.08, tremor_frequency=4.0),
-              variant="no_muscle", method="lm", n_steps=60, max_step=0.1)
+              variant="no_muscle", method="lm", n_steps=60, max_step=0.1, n_restarts=1)  # one start's path
     assert res.status == "converged" and "Gauss-Newton step" in res.message, res.message
     traj = np.log(res.param_history[:, 0, :2])
     assert np.max(np.abs(np.diff(traj, axis=0))) <= 0.1 * (1 + 1e-9)

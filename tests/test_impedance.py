@@ -211,3 +211,56 @@ def test_bad_input_raises(p3, curve):
         I.impedance_map(p3, u_c0=[1.2], curve=curve)
     with pytest.raises(ValueError, match="axes"):
         I.claim_search(p3, axes=("eps0_se", "gain"))
+
+
+def test_statistical_reflex_is_continuous_across_the_spindle_threshold(p3):
+    """Near coverage seed 0's full-model Whittle optimum (FES off, b_p 0.0216, F0 x1.524), as k_p moves
+    the rest state of ECRB's spindle crosses a point where ``linearise``'s kink average switches from
+    half to the whole one-sided reflex gain: bisected to a k_p step of ~1e-14 N·m/rad, |H_ω(3.8 Hz)|
+    still jumps by several per cent.  The statistical linearisation Φ(z*/σ_z) does not jump there; far
+    from threshold it is the one-sided gain (weight 0 or 1)."""
+    from wristjax.inference.whittle import EQ_OPTIONS, REFLEX_GRID
+    from wristjax.tremor.stochastic import drive_psd
+    drive = wj.TremorDrive(3.8934, 0.2262, 0.01583)
+    fmax, n = REFLEX_GRID
+    fr = np.arange(1, n + 1) * (fmax / n)
+    S = drive_psd(drive, fr)
+    f = np.array([3.8])
+    p = p3.replace(b_p=0.0216, F0=p3.muscles.F0 * 1.524)
+
+    def at(k):
+        lin = L.linearise(p.replace(k_p=float(k)), 0.0, 0.0, variant="full", eq_options=EQ_OPTIONS)
+        assert bool(lin.ok)
+        ls, info = L.statistical_reflex(lin, fr, S)
+        return (abs(complex(L.frequency_response(lin, f)["omega"][0])),
+                abs(complex(L.frequency_response(ls, f)["omega"][0])), np.asarray(info["weight"]), ls)
+
+    lo, hi = 0.04, 0.044
+    a_lo, a_hi = at(lo)[0], at(hi)[0]
+    assert abs(a_hi / a_lo - 1) > 0.03, (a_lo, a_hi)
+    for _ in range(48):  # keep the half that holds the jump
+        mid = 0.5 * (lo + hi)
+        a_mid = at(mid)[0]
+        if abs(a_mid - a_lo) > abs(a_hi - a_mid):
+            hi, a_hi = mid, a_mid
+        else:
+            lo, a_lo = mid, a_mid
+    assert hi - lo < 1e-13
+    A_lo, S_lo, W_lo, ls = at(lo)
+    A_hi, S_hi, _, _ = at(hi)
+    assert abs(A_hi / A_lo - 1) > 0.03, (lo, hi, A_lo, A_hi)  # the kink average jumps
+    assert abs(S_hi / S_lo - 1) < 1e-6, (S_lo, S_hi)  # the statistical gain does not
+    W = [W_lo]
+    w = W[0]
+    assert 0.1 < w[2] < 0.9, w  # ECRB rests near its threshold: switched on and off by the tremor
+    assert np.all(w[:2] < 1e-6), w  # FCR and ECRL are slack far below it: the one-sided gain 0
+    np.testing.assert_allclose(np.asarray(ls.G)[:2], 0.0, atol=1e-12)
+    # far above threshold (a fusimotor drive makes every spindle taut): weight 1, G = the one-sided gain
+    lin = L.linearise(p3.replace(u_gamma=0.3), 0.0, 0.0, variant="full", eq_options=EQ_OPTIONS)
+    ls, info = L.statistical_reflex(lin, fr, S)
+    wt = np.asarray(info["weight"])
+    taut = wt > 1 - 1e-9
+    assert taut.any(), wt
+    np.testing.assert_allclose(np.asarray(ls.G)[taut], np.asarray(lin.G)[taut], rtol=1e-9, atol=1e-12)
+    with pytest.raises(ValueError, match="drive_psd_values"):
+        L.statistical_reflex(lin, fr, S[:-1])

@@ -237,7 +237,7 @@ def test_residual_jacobian_by_the_chain_rule_equals_forward_mode(passive_case):
     np.testing.assert_allclose(np.asarray(r), np.asarray(res(z)), rtol=1e-12)
     np.testing.assert_allclose(np.asarray(J), np.asarray(jax.jacfwd(res)(z)), rtol=1e-8, atol=1e-10)
     xv, _ = prob.natural(z)
-    E, L, _, _ = prob.evaluate(xv)
+    E, L = prob.evaluate(xv)[:2]
     g = score_blocks(prob.I, np.asarray(E), np.asarray(L), prob.seg_index, prob.freq, 1.0)
     _, grad = prob.value_and_grad(xv)
     np.testing.assert_allclose(-g.sum(axis=0), np.asarray(grad), rtol=1e-8)

@@ -30,6 +30,9 @@ simulations at A = 1 mN·m.  The spindle threshold max(ε_if, 0) and the reflex 
 are off their kinks at rest with the MODEL.md §8 convention (a slack passive spindle rests at
 l_if = 1, ε_if = (l_m - 1)/φ < 0: reflex silent; a taut one has u_rf = k_rfs ε_if > 0, clip
 inactive, and its dynamic term k_rfd ε̇ enters through the velocities of the current state).
+A spindle that rests *near* its threshold is switched on and off by a random tremor; for a
+Gaussian drive :func:`statistical_reflex` replaces its one-sided gain by Φ(z*/σ_z) of it
+(statistical linearisation; smooth in the parameters where the kink average jumps).
 
 **FES.**  Stimulation given as excitation (``e_af``/``e_ae``, as in every map) has no
 pulse state; the linearisation is about the constant-excitation steady state.
@@ -48,12 +51,14 @@ eigenvalues is polished by Newton's method on det Δ(s) (step 1 / tr(Δ(s)^{-1} 
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, fields
 from functools import partial
 from typing import Any
 
 import jax
 import jax.numpy as jnp
+from jax.scipy.special import ndtr
 import numpy as np
 
 # --- the only names imported from the rest of the package (remap here after a re-layout) ---
@@ -67,6 +72,7 @@ __all__ = [
     "LinearSystem",
     "linearise",
     "frequency_response",
+    "statistical_reflex",
     "joint_impedance",
     "characteristic_matrix",
     "characteristic_roots",
@@ -94,7 +100,10 @@ class LinearSystem:
     |g(x*) - u_rf*|: the linearised steady state is the static one when this is ~0),
     ``status`` (equilibrium status, 0 = converged) and ``ok`` (converged and residual small).
     ``A_pos``, ``A_neg`` (n, n): the one-sided Jacobians (row r on the side of its kinks where
-    rate r is positive / negative; equal to ``A0`` on smooth rows).
+    rate r is positive / negative; equal to ``A0`` on smooth rows).  ``G_lin`` (M, n): ∂z/∂x of the
+    reflex's argument z = k_rfs ε_if + k_rfd ε̇_if before the spindle's slack mask and the clip (the
+    taut-side gain), ``z_rf`` (M,) its rest value (< 0 for a slack spindle); zero without spindles
+    (:func:`statistical_reflex` uses them).
     State index 0 is θ and 1 is ω (the outputs C).
     """
 
@@ -103,6 +112,8 @@ class LinearSystem:
     A_neg: Any
     B_d: Any
     G: Any
+    G_lin: Any
+    z_rf: Any
     tau: Any
     b: Any
     x: Any
@@ -171,27 +182,27 @@ def _jacobians(params, x, base, u_del, u_h, e_a, variant):
     def f(x, d, me):
         y = _unpack(x, base, variant, M)
         dy, aux = state_rates(params, y, u_h, e_a, me, d, variant)
-        return _pack(dy, variant), aux["u_rf"]
+        return _pack(dy, variant), (aux["u_rf"], aux["z_rf"])
 
     me0 = jnp.zeros((), x.dtype)
 
     def jac_at(xx):
-        (A0, Bd, b), (G, _, _) = jax.jacfwd(f, argnums=(0, 1, 2))(xx, u_del, me0)
-        return A0, Bd, b, G, f(xx, u_del, me0)[0]
+        (A0, Bd, b), ((G, _, _), (Gz, _, _)) = jax.jacfwd(f, argnums=(0, 1, 2))(xx, u_del, me0)
+        return A0, Bd, b, (G, Gz), f(xx, u_del, me0)[0]
 
     step = KINK_STEP * _direction(x.shape[0], x.dtype)
-    Ap, Bdp, bp, Gp, rp = jac_at(x + step)
-    Am, Bdm, bm, Gm, rm = jac_at(x - step)
+    Ap, Bdp, bp, (Gp, Gzp), rp = jac_at(x + step)
+    Am, Bdm, bm, (Gm, Gzm), rm = jac_at(x - step)
     up = (rp - rm >= 0.0)[:, None]  # rate r is positive at x + η d
     A_pos = jnp.where(up, Ap, Am)
     A_neg = jnp.where(up, Am, Ap)
     same = (A_pos * A_neg > 0.0) & _velocity_rows(variant, M, x.shape[0])[:, None]
     hm = 2.0 * A_pos * A_neg / jnp.where(same, A_pos + A_neg, 1.0)
     A0 = jnp.where(same, hm, 0.5 * (A_pos + A_neg))
-    Bd, b, G = 0.5 * (Bdp + Bdm), 0.5 * (bp + bm), 0.5 * (Gp + Gm)
-    rates, u_rf = f(x, u_del, me0)
+    Bd, b, G, G_lin = 0.5 * (Bdp + Bdm), 0.5 * (bp + bm), 0.5 * (Gp + Gm), 0.5 * (Gzp + Gzm)
+    rates, (u_rf, z_rf) = f(x, u_del, me0)
     res = jnp.max(jnp.abs(rates)) + jnp.max(jnp.abs(u_rf - u_del))
-    return A0, A_pos, A_neg, Bd, G, b, res
+    return A0, A_pos, A_neg, Bd, G, b, res, G_lin, z_rf
 
 
 def _joint_slope(params, theta):
@@ -226,12 +237,12 @@ def _linearise_one(params, e_af, e_ae, u_h, k_c, variant, eq_opts):
         theta, status, k_static, k_c_static = eq.theta, eq.status, eq.k_total, eq.k_c
         core = variant
     base, x, u_del = _rest_state(params, theta, e_a, u_h, core)
-    A0, A_pos, A_neg, Bd, G, b, res = _jacobians(params, x, base, u_del, u_h, e_a, core)
+    A0, A_pos, A_neg, Bd, G, b, res, G_lin, z_rf = _jacobians(params, x, base, u_del, u_h, e_a, core)
     if variant == "reduced":
         kJ = k_c_static / params.joint.J
         A0, A_pos, A_neg = (m.at[1, 0].add(-kJ) for m in (A0, A_pos, A_neg))
     ok = (status == 0) & (res < 1e-8) & jnp.all(jnp.isfinite(A0))
-    return LinearSystem(A0=A0, A_pos=A_pos, A_neg=A_neg, B_d=Bd, G=G, tau=tau, b=b, x=x, theta=theta, e_af=e_af,
+    return LinearSystem(A0=A0, A_pos=A_pos, A_neg=A_neg, B_d=Bd, G=G, G_lin=G_lin, z_rf=z_rf, tau=tau, b=b, x=x, theta=theta, e_af=e_af,
                         e_ae=e_ae,
                         J=jnp.asarray(params.joint.J, dt), k_static=k_static, k_c_static=k_c_static,
                         rate_residual=res, status=status, ok=ok)
@@ -325,6 +336,70 @@ def frequency_response(lin: LinearSystem, frequencies):
     flat = jax.tree.map(lambda v: v.reshape((-1,) + v.shape[len(batch):]), lin)
     th, om = jax.vmap(lambda L: jax.vmap(lambda ss: _response_one(L, ss))(s))(flat)
     return dict(theta=th.reshape(batch + f.shape), omega=om.reshape(batch + f.shape))
+
+
+def _statistical_reflex_one(lin, s, wS, n_iter):
+    Gl = lin.G_lin
+    b = lin.b.astype(s.dtype)
+    tiny = jnp.asarray(1e-30, lin.z_rf.dtype)
+
+    def sigma(G):
+        L = dataclasses.replace(lin, G=G)
+        # (F, n) in chunks: under a vmap over many systems (prescribe's draws) a full (F, n, n) batch is GBs
+        X = jax.lax.map(lambda ss: jnp.linalg.solve(characteristic_matrix(L, ss), b), s, batch_size=128)
+        Hz = X @ Gl.T.astype(s.dtype)  # (F, M): the reflex argument's response per unit M_e
+        return jnp.sqrt(jnp.sum(wS[:, None] * jnp.abs(Hz) ** 2, axis=0) + tiny)
+
+    G = 0.5 * Gl
+    w = jnp.full(lin.z_rf.shape, 0.5, lin.z_rf.dtype)
+    sz = jnp.ones_like(w)
+    for _ in range(int(n_iter)):
+        sz = sigma(G)
+        w = ndtr(lin.z_rf / sz)
+        G = w[:, None] * Gl
+    return G, w, sz
+
+
+def statistical_reflex(lin: LinearSystem, frequencies, drive_psd_values, *, n_iter: int = 2):
+    """The stretch reflex's threshold linearised for a Gaussian random drive (random-input describing function).
+
+    At rest a spindle sits near its threshold (a passive spindle turns taut at l_m = 1, MODEL.md §8), and
+    the reflex u = max(z, 0) of its argument z = k_rfs ε_if + k_rfd ε̇_if (0 while slack) switches on and
+    off with the tremor.  :func:`linearise` takes the one-sided slopes at the rest point, so its gain
+    jumps (0, ½ or 1 × ∂z/∂x) as a parameter moves the rest state across the threshold, and a likelihood
+    built on it is discontinuous there.  For a Gaussian z with mean z* and standard deviation σ_z the
+    best linear gain (Booton's statistical linearisation) is E[∂u/∂z] = Φ(z*/σ_z): this replaces G by
+    Φ(z*/σ_z) ∂z/∂x, muscle by muscle, with σ_z² = ∫ |∂z/∂x · X(f)|² S(f) df the variance of z under
+    the drive (X the state response per unit M_e), iterated ``n_iter`` times from the gain ½ (a fixed
+    start, so the result is smooth in every parameter).  Approximations: the spindle's slack mask is
+    taken as part of the clip (z < 0 for a slack spindle at rest); the mean shift of a rectified reflex
+    and the other kinks' weights are not changed (A0 keeps :func:`linearise`'s averages).  Far above
+    threshold Φ → 1 and far below Φ → 0: the same G as :func:`linearise`.
+
+    Args:
+        lin: :class:`LinearSystem` of any batch shape ``B`` (variants without spindles are returned
+            with G = 0, as they are).
+        frequencies: (F,) uniform grid [Hz] covering the drive's spectrum (e.g. 0 to 50 Hz).
+        drive_psd_values: (F,) one-sided PSD of the tremor moment on that grid [(N·m)²/Hz].
+        n_iter: fixed-point iterations (static int >= 1).
+
+    Returns:
+        (LinearSystem with the new ``G``, dict ``weight`` Φ(z*/σ_z) ``B + (M,)``, ``sigma_z`` ``B + (M,)``).
+    """
+    f = jnp.asarray(frequencies)
+    Sf = jnp.asarray(drive_psd_values)
+    if f.ndim != 1 or Sf.shape != f.shape:
+        raise ValueError(f"frequencies and drive_psd_values must be one (F,) grid, got {f.shape} and {Sf.shape}")
+    if not (isinstance(n_iter, int) and n_iter >= 1):
+        raise ValueError(f"n_iter must be an int >= 1, got {n_iter!r}")
+    df = (f[-1] - f[0]) / (f.shape[0] - 1)
+    wS = Sf * df * jnp.ones_like(f).at[0].set(0.5).at[-1].set(0.5)  # trapezoid weights × S
+    s = 2j * jnp.pi * f.astype(jnp.result_type(f.dtype, jnp.complex64))
+    batch = lin.theta.shape
+    flat = jax.tree.map(lambda v: v.reshape((-1,) + v.shape[len(batch):]), lin)
+    G, w, sz = jax.vmap(lambda L: _statistical_reflex_one(L, s, wS, n_iter))(flat)
+    out = dataclasses.replace(lin, G=G.reshape(lin.G.shape))
+    return out, dict(weight=w.reshape(lin.z_rf.shape), sigma_z=sz.reshape(lin.z_rf.shape))
 
 
 def joint_impedance(lin: LinearSystem, frequencies):

@@ -84,6 +84,7 @@ def _one_muscle(mp, theta, omega, e_n, a, l_m, l_if, a_if, u_h, e_a, u_rf_del, v
         v_if = intrafusal_velocity(l_if, a_if, eps_if, mp)
         deps_if = (v_m - (1.0 - mp.phi_if) * v_if) / mp.phi_if
         u_rf = reflex_output(eps_if, deps_if, mp)
+        z_rf = mp.k_rfs * eps_if + mp.k_rfd * deps_if  # the reflex's argument, unclipped and unmasked
         u_n = u_h + u_rf_del
         l_cur = l_m
     else:
@@ -99,6 +100,7 @@ def _one_muscle(mp, theta, omega, e_n, a, l_m, l_if, a_if, u_h, e_a, u_rf_del, v
         eps_if = jnp.zeros_like(theta)
         v_if = jnp.zeros_like(theta)
         u_rf = jnp.zeros_like(theta)
+        z_rf = jnp.zeros_like(theta)
         u_n = u_h
     e_m = total_excitation(e_n, e_a)
     a_if_target = jnp.clip(u_h + mp.u_gamma, 0.0, 1.0)
@@ -110,7 +112,8 @@ def _one_muscle(mp, theta, omega, e_n, a, l_m, l_if, a_if, u_h, e_a, u_rf_del, v
         a_if=activation_rate(a_if, a_if_target, mp.T_act, mp.T_deact),
     )
     F = mp.F0 * F_t
-    aux = dict(F=F, moment=F * r, r=r, eps_t=eps_t, eps_if=eps_if, u_rf=u_rf, e_m=e_m, v_m=v_m, l_fibre=l_cur)
+    aux = dict(F=F, moment=F * r, r=r, eps_t=eps_t, eps_if=eps_if, u_rf=u_rf, z_rf=z_rf, e_m=e_m, v_m=v_m,
+               l_fibre=l_cur)
     return rates, aux
 
 
@@ -123,7 +126,8 @@ def muscle_rates(params, theta, omega, e_n, a, l_m, l_if, a_if, u_h, e_a, u_rf_d
             e_a (FES excitation of each muscle), u_rf_del (delayed reflex).
     Returns:
         (rates dict of (M,) arrays [1/s or l0/s], aux dict: F [N], moment [N·m],
-        r [m], eps_t, eps_if, u_rf, e_m, v_m [l0/s], l_fibre).
+        r [m], eps_t, eps_if, u_rf, z_rf (k_rfs ε_if + k_rfd ε̇_if, the reflex's argument before the
+        spindle's slack mask and the clip; 0 without spindles), e_m, v_m [l0/s], l_fibre).
     """
     f = jax.vmap(_one_muscle, in_axes=(0, None, None, 0, 0, 0, 0, 0, 0, 0, 0, None))
     return f(params.muscles, theta, omega, e_n, a, l_m, l_if, a_if, u_h, e_a, u_rf_del, variant)

@@ -3,9 +3,11 @@
 For an identified patient (:class:`~wristjax.params.Params`) and a stochastic tremor moment
 (:class:`~wristjax.tremor.stochastic.TremorDrive`: peak f0 [Hz], half-width [Hz], rms [N·m]),
 the small-signal angular-rate response along the zero-torque curve C0 comes from the exact
-linearisation: the points f0(u_c0) of C0 (:func:`wristjax.f0`) and the unstimulated reference
-in one vmapped call of :func:`wristjax.impedance_at` (the engine of :func:`wristjax.impedance_map`).  The predicted
-tremor-band reduction of the angular-rate rms at co-contraction level u_c0 is
+linearisation under that drive, the one the Whittle fit uses
+(:func:`wristjax.inference.whittle.rate_response`: :func:`wristjax.linear.linearise`, and for the full
+model the stretch reflex's threshold by statistical linearisation under the drive): the points
+f0(u_c0) of C0 (:func:`wristjax.f0`) and the unstimulated reference in one vmapped call.  The
+predicted tremor-band reduction of the angular-rate rms at co-contraction level u_c0 is
 
     reduction(u_c0) = 1 - sqrt( ∫_band |H_ω(f; u_c0)|² S(f) df / ∫_band |H_ω(f; 0)|² S(f) df ),
 
@@ -13,7 +15,8 @@ S the drive's one-sided PSD (:func:`wristjax.drive_psd`), H_ω the response from
 the rate (:func:`wristjax.frequency_response`); the reference ("0") is the unstimulated wrist
 (e_af = e_ae = 0: the patient's tremor today), not the start of C0 (for the default parameters
 C0 starts at e_af ≈ 0.016, e_ae = 0: the relaxed wrist is not at θ = 0).  The rms of
-the drive cancels: the reduction depends on its peak and width only.  The prescription is the
+the drive cancels except through the reflex gain of a spindle near its threshold (full model):
+the reduction depends on its peak and width, and on its rms only there.  The prescription is the
 smallest u_c0 whose reduction reaches ``target_reduction`` (found on a grid, then on a fine
 grid inside the bracketing step; the reported reduction is computed at the reported u_c0).
 
@@ -44,7 +47,7 @@ import numpy as np
 from .data.episodes import DEFAULTS as EPISODE_DEFAULTS
 from .handles import apply_handles, parse_handle, split_handle
 from .impedance import impedance_at
-from .linear import frequency_response, linearise
+from .inference.whittle import rate_response
 from .params import JOINT_FIELDS, MUSCLE_FIELDS, Params
 from .physics.fes import spatial_recruitment, temporal_mean_steady
 from .statics import f0 as c0_point
@@ -140,7 +143,7 @@ def reduction_curve(params: Params, drive: TremorDrive, u_c0, *, band=BAND, n_fr
     """Predicted tremor-band rate-rms reduction along C0 (module docstring) for the point estimate.
 
     The reference is the unstimulated wrist (e_af = e_ae = 0), evaluated in the same vmapped
-    linearisation (:func:`wristjax.impedance_at`) as the points f0(u_c0) of C0
+    linearisation (:func:`wristjax.inference.whittle.rate_response`) as the points f0(u_c0) of C0
     (:func:`wristjax.f0`); C0 need not start at (0, 0) (it starts on an edge of the unit square
     where the relaxed wrist is not at θ = 0), so the reduction at u_c0 = 0 need not be 0.
 
@@ -161,10 +164,10 @@ def reduction_curve(params: Params, drive: TremorDrive, u_c0, *, band=BAND, n_fr
     f, w = _band_grid(check_band(band), n_freq)
     curve = zero_torque_curve(params) if curve is None else curve
     ef, ee = (np.asarray(v) for v in c0_point(curve, jnp.asarray(u)))
-    d = impedance_at(params, np.concatenate([[0.0], ef]), np.concatenate([[0.0], ee]), f, variant=variant)
-    H_om = 2j * np.pi * f * np.asarray(d["H_theta"])
-    P = np.asarray(_band_power(H_om, np.asarray(drive_psd(drive, f)), w))
-    ok = np.asarray(d["ok"])
+    H_om, lin, _ = rate_response(params, drive, jnp.asarray(np.concatenate([[0.0], ef])),
+                                 jnp.asarray(np.concatenate([[0.0], ee])), jnp.asarray(f), variant=variant)
+    P = np.asarray(_band_power(np.asarray(H_om), np.asarray(drive_psd(drive, f)), w))
+    ok = np.asarray(lin.ok)
     ratio = np.sqrt(P[1:] / P[0])
     return dict(u_c0=u, e_af=ef, e_ae=ee, reduction=1.0 - ratio, rate_rms_ratio=ratio, band_power=P[1:],
                 ok=ok[1:], band_power_ref=float(P[0]), ok_ref=bool(ok[0]), frequency=f)
@@ -262,8 +265,7 @@ def _sampled_power(params, drive, entries, fac_model, fac_drive, e_af, e_ae, f, 
         def one(fm_s, fd_s):
             p = apply_handles(params, entries, fm_s, modes) if entries else params
             d = TremorDrive(drive.f0 * fd_s[0], drive.half_width * fd_s[1], drive.rms * fd_s[2])
-            lin = linearise(p, e_af, e_ae, variant=variant)
-            H = frequency_response(lin, f)["omega"]
+            H, lin, _ = rate_response(p, d, e_af, e_ae, f, variant=variant)
             return _band_power(H, drive_psd(d, f), w), lin.ok
         return jax.vmap(one)(fm, fd)
 

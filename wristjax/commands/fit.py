@@ -48,7 +48,8 @@ def register(sub) -> None:
     p.add_argument("--n-steps", type=int, default=None, help="maximum optimiser steps (default: 300 adam, "
                    "100 lbfgs, 50 lm)")
     p.add_argument("--lr", type=float, default=0.02, help="Adam learning rate in log units (default: %(default)s)")
-    p.add_argument("--restarts", type=int, default=1, help="random restarts, batched (default: %(default)s)")
+    p.add_argument("--restarts", type=int, default=None, help="starts, batched (default: 4 for --method lm, "
+                   "1 otherwise; see wristjax.fit)")
     p.add_argument("--seed", type=int, default=0, help="seed of the restart perturbations (default: %(default)s)")
     p.add_argument("--dt", type=float, default=DEFAULT_DT, help="integration step [s] (default: %(default)s)")
     p.add_argument("--max-step", type=float, default=0.5,
@@ -130,7 +131,7 @@ def _check_args(args) -> None:
     check_positive("--tremor-frequency", args.tremor_frequency, "Hz")
     check_positive("--tremor-amplitude", args.tremor_amplitude, "N·m", allow_zero=True)
     check_int("--n-steps", args.n_steps, 1)
-    check_int("--restarts", args.restarts, 1, allow_none=False)
+    check_int("--restarts", args.restarts, 1)
     for flag, v, unit in (("--lr", args.lr, ""), ("--max-step", args.max_step, ""), ("--se-tol", args.se_tol, ""),
                           ("--sigma-rate", args.sigma_rate, "rad/s"), ("--sigma-angle", args.sigma_angle, "rad")):
         check_positive(flag, v, unit, allow_none=False)

@@ -65,8 +65,9 @@ def register(sub) -> None:
     p.add_argument("--free", default=None, help="recording format only: also fit these parameters (sinusoid fit, "
                    "LM), e.g. F0,b_p,k_p,tremor_amplitude,tremor_frequency,tremor_phase,bias; their covariance "
                    "gives the band")
-    p.add_argument("--prior-se", type=float, default=0.2, help="when nothing is fitted: relative standard error "
-                   f"assumed for {', '.join(PRIOR_HANDLES)} of the (default) model (0: none; default: %(default)s)")
+    p.add_argument("--prior-se", type=float, default=0.2, help="raw trace: relative standard error "
+                   f"assumed for those of {', '.join(PRIOR_HANDLES)} the Whittle fit holds (F0, k_p by default) "
+                   "(0: none; default: %(default)s)")
     p.add_argument("--n-samples", type=int, default=32, help="parameter draws of the band (default: %(default)s)")
     p.add_argument("--n-u", type=int, default=31, help="points along C0 (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="seed of the parameter draws (default: %(default)s)")
@@ -130,13 +131,14 @@ def _episode_condition(trace, e):
 def identify(params, trace: dict, episodes, args) -> dict:
     """The patient's model, tremor drive and covariance.
 
-    Without ``--free``: the Whittle fit (:func:`wristjax.fit_whittle`) of the drive's f0, half-width, rms
-    and the gyroscope noise on the episodes of the dominant tremor state
-    (:func:`wristjax.inference.whittle_fit.dominant_episodes`: peak within ``--max-peak-offset`` of the
-    median frame peak), each episode one segment, J and the muscles held (what a trace with no FES
+    Without ``--free``: the Whittle fit (:func:`wristjax.fit_whittle`) of the drive's f0, half-width, rms,
+    the gyroscope noise and the passive joint damping b_p
+    (:data:`~wristjax.inference.whittle_fit.DEFAULT_FREE_NO_FES`) on the episodes of the dominant tremor
+    state (:func:`wristjax.inference.whittle_fit.dominant_episodes`: peak within ``--max-peak-offset`` of the
+    median frame peak), each episode one segment, J, k_p and the muscles held (what a trace with no FES
     condition can identify), likelihood band :data:`WHITTLE_BAND_HZ`; its covariance (``--covariance``)
-    feeds the prescription's band, with the ``--prior-se`` prior on F0, k_p, b_p (block-diagonal: they are
-    not identified).  With ``--free`` on a recording: the sinusoid fit (LM) and its covariance.
+    feeds the prescription's band, with the ``--prior-se`` prior on those of F0, k_p, b_p that were not
+    fitted (block-diagonal: they are not identified).  With ``--free`` on a recording: the sinusoid fit (LM) and its covariance.
 
     Returns dict: ``params``, ``drive``, ``covariance`` (names/estimates/cov or None), ``fit``
     ({name: {estimate, stderr, unit}}), ``assumptions`` (list of str), ``whittle`` (the
@@ -183,24 +185,31 @@ def identify(params, trace: dict, episodes, args) -> dict:
                  f"{info['median_frame_peak_hz']:.2f} Hz); excluded: {len(info['excluded'])} episode(s) of other "
                  f"peaks" + (f" and {len(skipped)} with FES changing inside" if skipped else "")
                  + f"; free: {', '.join(res.names)}; standard errors: {res.extra['covariance_method']} covariance")
-    notes.append("no FES condition in the trace: J, F0, k_p, b_p, tendon and reflex are the given (default) "
+    held = [n for n in ("J", "F0", "k_p", "b_p") if n not in res.names]
+    notes.append(f"no FES condition in the trace: {', '.join(held)}, tendon and reflex are the given (default) "
                  "ones (the data give only |H_w|^2 G at the rest operating point; J, the F0 scales, k_p, b_p and "
-                 "the drive rms scale together); the drive estimates are conditional on them")
+                 "the drive rms scale together); the estimates are conditional on them"
+                 + ("; b_p (the passive joint damping) is fitted: with J held it sets the width of the rest "
+                    "posture's own resonance" if "b_p" in res.names else ""))
     notes.append(f"likelihood band {WHITTLE_BAND_HZ[0]:g}-{WHITTLE_BAND_HZ[1]:g} Hz: the episodes keep "
                  "voluntary-movement power below 3 Hz, which a tremor drive does not model")
     cov = dict(names=list(res.names), estimates=np.asarray(res.estimates), cov=np.asarray(res.cov))
-    if args.prior_se > 0:
-        est = [1.0, float(params.joint.k_p), float(params.joint.b_p)]
-        names = list(PRIOR_HANDLES) + cov["names"]
+    prior = [n for n in PRIOR_HANDLES if n not in res.names]  # the fitted ones carry their own errors
+    if args.prior_se > 0 and prior:
+        value = {"F0": 1.0, "k_p": float(params.joint.k_p), "b_p": float(params.joint.b_p)}
+        est = [value[n] for n in prior]
+        names = prior + cov["names"]
+        k = len(prior)
         full = np.zeros((len(names),) * 2)
-        full[:3, :3] = np.diag(np.square([args.prior_se * abs(v) for v in est]))
-        full[3:, 3:] = cov["cov"]
+        full[:k, :k] = np.diag(np.square([args.prior_se * abs(v) for v in est]))
+        full[k:, k:] = cov["cov"]
         cov = dict(names=names, estimates=np.concatenate([est, cov["estimates"]]), cov=full)
-        notes.append(f"uncertainty band: the Whittle covariance of the drive and a prior relative s.e. of "
-                     f"{args.prior_se:g} on {', '.join(PRIOR_HANDLES)} (population spread, assumed; not measured; "
-                     "independent of the drive's errors)")
+        notes.append(f"uncertainty band: the Whittle covariance of {', '.join(res.names)} and a prior relative s.e. "
+                     f"of {args.prior_se:g} on {', '.join(prior)} (population spread, assumed; not measured; "
+                     "independent of the fitted errors)")
     else:
-        notes.append("uncertainty band: the Whittle covariance of the drive only (the muscles held exactly)")
+        notes.append(f"uncertainty band: the Whittle covariance of {', '.join(res.names)} only (the other "
+                     "parameters held exactly)")
     return dict(params=res.params, drive=res.drive, covariance=cov, fit=table, assumptions=notes, whittle=res,
                 episodes_used=info, segments=segs)
 

@@ -21,12 +21,16 @@ from .result import FitResult
 from .uncertainty import IdentifiabilityWarning, uncertainty
 from .varpro import linear_drive_start
 
-__all__ = ["fit", "varpro_start"]
+__all__ = ["fit", "varpro_start", "DEFAULT_RESTARTS"]
+
+
+#: default number of batched starts per method (``fit(n_restarts=None)``; see its docstring)
+DEFAULT_RESTARTS = {"lm": 4, "adam": 1, "lbfgs": 1}
 
 
 def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds: dict | None = None,
         start: dict | None = None, variant: str = "full", dt: float = DEFAULT_DT, method: str = "adam",
-        n_steps: int | None = None, learning_rate: float = 0.02, n_restarts: int = 1, restart_spread: float = 0.3,
+        n_steps: int | None = None, learning_rate: float = 0.02, n_restarts: int | None = None, restart_spread: float = 0.3,
         key=None, sigma_rate: float = 0.02, sigma_angle: float = 0.005, grad_mode: str = "auto",
         ftol: float = 1e-10, se_tol: float = 0.01, max_step: float = 0.5, rcond: float = 1e-3,
         divergence_factor: float = 1e6, max_frequency: float = 200.0,
@@ -50,7 +54,10 @@ def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds
         method: "adam" (default), "lbfgs" or "lm" (Levenberg–Marquardt).
         n_steps: maximum optimiser steps (default 300 for adam, 100 for lbfgs, 50 for lm).
         learning_rate: Adam step size in the unconstrained coordinates (log units).
-        n_restarts: number of starts, optimised together in one vmapped step; start 0
+        n_restarts: number of starts, optimised together in one vmapped step (default 4 for "lm":
+            measured, 19 of 20 full-model Fig. 3-type recordings reach the noise floor with 4 and the
+            batch costs no more wall time than one start, ``benchmarks/fit_convergence_study.py``;
+            1 for "adam" and "lbfgs", whose convergence was not studied); start 0
             is the given one (with ``drive_start="varpro"``: the variable-projection start,
             and start 1 the given one), the others are perturbed by ``restart_spread`` (×N(0, 1)
             in log/logit units; the tremor frequency by spread / T, T the recording's
@@ -94,6 +101,8 @@ def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds
     """
     t_start = time.time()
     log = reporter(progress)
+    if n_restarts is None:
+        n_restarts = DEFAULT_RESTARTS.get(method, 1)
     _check_options(method, grad_mode, n_restarts, max_step, se_tol, learning_rate)
     if drive_start not in ("varpro", "given"):
         raise ValueError(f"drive_start must be 'varpro' or 'given', got {drive_start!r}")

@@ -53,12 +53,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..linear import frequency_response, linearise
+from ..linear import frequency_response, linearise, statistical_reflex
 from ..tremor.stochastic import TremorDrive, drive_psd
 
-__all__ = ["WHITTLE_BAND", "EQ_OPTIONS", "WhittleSegment", "periodogram", "model_rate_psd", "autocovariance_from_psd",
-           "expected_periodogram", "expected_welch", "deviance_residuals", "deviance_slope", "whittle_nll",
-           "periodogram_covariance", "score_blocks"]
+__all__ = ["WHITTLE_BAND", "EQ_OPTIONS", "REFLEX_GRID", "WhittleSegment", "periodogram", "rate_response",
+           "model_rate_psd", "autocovariance_from_psd", "expected_periodogram", "expected_welch", "deviance_residuals",
+           "deviance_slope", "whittle_nll", "periodogram_covariance", "score_blocks"]
 
 #: default frequency band of the likelihood [Hz]
 WHITTLE_BAND = (1.0, 15.0)
@@ -70,6 +70,9 @@ WHITTLE_BAND = (1.0, 15.0)
 #: was NaN there, every LM step towards the optimum was rejected and the fit ran to its step limit.  Eight
 #: steps reach 1e-15 N·m at every point tried (the polish is a ``fori_loop``: no extra compile).
 EQ_OPTIONS = {"n_polish": 8}
+#: (f_max [Hz], points) of the grid on which :func:`rate_response` integrates the reflex argument's variance
+#: (f_k = k f_max / points, k = 1..points; the drive's PSD falls as f⁻² and the response with it)
+REFLEX_GRID = (50.0, 2048)
 
 
 @dataclass(frozen=True)
@@ -108,6 +111,33 @@ def periodogram(x, fs: float):
     return np.fft.rfftfreq(x.shape[0], 1.0 / fs), 2.0 * np.abs(X) ** 2 / (fs * x.shape[0])
 
 
+def rate_response(params, drive: TremorDrive, e_af, e_ae, frequencies, *, variant: str = "full", u_h=None):
+    """The linear response M_e -> ω under a stochastic drive: the one the Whittle likelihood uses.
+
+    :func:`wristjax.linear.linearise` at each condition's equilibrium (:data:`EQ_OPTIONS`), then, for the
+    "full" variant, the stretch reflex's threshold by statistical linearisation under this drive
+    (:func:`wristjax.linear.statistical_reflex` on :data:`REFLEX_GRID`): the spindle of a muscle whose
+    rest state lies near its threshold is taut for part of the tremor, and its gain is Φ(z*/σ_z) of the
+    taut one (smooth in every parameter, where the kink-averaged gain jumps).
+
+    Args:
+        params, drive, e_af, e_ae, variant, u_h: as :func:`model_rate_psd`; frequencies (F,) [Hz].
+
+    Returns:
+        (H_omega ``B + (F,)`` complex [rad/(s·N·m)], LinearSystem, reflex weight Φ(z*/σ_z) ``B + (M,)``
+        (1 where the variant has no reflex)).
+    """
+    lin = linearise(params, e_af, e_ae, variant=variant, u_h=u_h, eq_options=EQ_OPTIONS)
+    if variant == "full":
+        fmax, n = REFLEX_GRID
+        fr = jnp.arange(1, n + 1) * (fmax / n)
+        lin, info = statistical_reflex(lin, fr, drive_psd(drive, fr))
+        weight = info["weight"]
+    else:
+        weight = jnp.ones(lin.theta.shape + (params.n_muscles,), lin.theta.dtype)
+    return frequency_response(lin, frequencies)["omega"], lin, weight
+
+
 def model_rate_psd(params, drive: TremorDrive, e_af, e_ae, frequencies, *, gyro_noise=0.0, fs=None,
                    variant: str = "full", u_h=None):
     """The model's one-sided angular-rate PSD at given co-activations (module docstring).
@@ -124,17 +154,17 @@ def model_rate_psd(params, drive: TremorDrive, e_af, e_ae, frequencies, *, gyro_
 
     Returns:
         dict: ``psd`` ``B + (F,)`` [(rad/s)²/Hz] (with the noise term when ``fs`` is given),
-        ``H_omega`` complex ``B + (F,)`` [rad/(s·N·m)], ``drive_psd`` (F,) [(N·m)²/Hz], ``ok`` ``B``
-        (the equilibrium converged and the linearisation is at rest).
+        ``H_omega`` complex ``B + (F,)`` [rad/(s·N·m)] (:func:`rate_response`), ``drive_psd`` (F,)
+        [(N·m)²/Hz], ``ok`` ``B`` (the equilibrium converged and the linearisation is at rest),
+        ``reflex_weight`` ``B + (M,)`` (:func:`rate_response`).
     """
     f = jnp.asarray(frequencies)
-    lin = linearise(params, e_af, e_ae, variant=variant, u_h=u_h, eq_options=EQ_OPTIONS)
-    H = frequency_response(lin, f)["omega"]
+    H, lin, weight = rate_response(params, drive, e_af, e_ae, f, variant=variant, u_h=u_h)
     G = drive_psd(drive, f)
     S = jnp.abs(H) ** 2 * G
     if fs is not None:
         S = S + 2.0 * jnp.asarray(gyro_noise) ** 2 / fs
-    return dict(psd=S, H_omega=H, drive_psd=G, ok=lin.ok)
+    return dict(psd=S, H_omega=H, drive_psd=G, ok=lin.ok, reflex_weight=weight)
 
 
 def autocovariance_from_psd(S_grid, fs: float, n_lags: int):

@@ -13,9 +13,12 @@ Identifiability (stated in every result's ``assumptions``):
   (``ValueError`` naming them).
 * A gyroscope bias (and drift) changes only f ≈ 0: not identified by Whittle (refused as a free name).
 * A recording with **no FES condition** sees the wrist at one operating point only: the data give the
-  product |H_ω(f)|² G(f) there, so the muscle parameters (F0, k_p, b_p, tendon, reflex) trade off with
-  the drive's spectral shape and rms; hold them (the default free set is then the drive's f0,
-  half_width, rms and the gyroscope noise) and read the drive estimates as conditional on them.
+  product |H_ω(f)|² G(f) there, so the muscle parameters (F0, tendon, reflex) and the passive stiffness
+  k_p trade off with the drive's spectral shape and rms; hold them and read the estimates as conditional
+  on them.  The default free set is then the drive's f0, half_width, rms, the gyroscope noise and the
+  passive joint damping b_p: with J held, b_p sets the width of the rest posture's own resonance, which
+  the drive's resonator cannot imitate (on the shipped watch trace freeing b_p lowers the NLL by 10.6,
+  freeing k_p as well by 0.9 more, with k_p running to 0.01 N·m/rad: ``benchmarks/whittle_real_trace.py``).
 """
 
 from __future__ import annotations
@@ -33,12 +36,11 @@ from ..data.recordings import Recording
 from ..params import Params, default_params
 from ..progress import reporter
 from ..signal import check_band
-from ..linear import frequency_response, linearise
 from ..tremor.stochastic import TremorDrive, drive_psd, fit_resonator_psd
 from . import lm
 from .problem import FreeParam, FreeSpace, apply_free, natural, parse_free
 from .whittle_result import BLOCK_HZ, COVARIANCE_METHODS, WhittleResult, build_result
-from .whittle import (EQ_OPTIONS, WHITTLE_BAND, WhittleSegment, autocovariance_from_psd, deviance_slope,
+from .whittle import (WHITTLE_BAND, WhittleSegment, rate_response, autocovariance_from_psd, deviance_slope,
                       expected_periodogram, periodogram, whittle_nll)
 
 __all__ = ["WHITTLE_FIELDS", "SCALE_SYMMETRY", "WhittleProblem", "WhittleResult", "make_whittle_problem",
@@ -56,7 +58,8 @@ _NOT_WHITTLE = {"bias": "a gyroscope bias changes only f = 0, which the Whittle 
                 "tremor_frequency": "the sinusoidal drive belongs to wristjax.fit; use drive_f0",
                 "tremor_phase": "a stochastic drive has no phase"}
 DEFAULT_FREE_FES = ("k_p", "b_p", "F0", "drive_f0", "drive_half_width", "drive_rms", "gyro_noise")
-DEFAULT_FREE_NO_FES = ("drive_f0", "drive_half_width", "drive_rms", "gyro_noise")
+#: no FES condition: the drive, the gyroscope noise and the rest joint damping (module docstring)
+DEFAULT_FREE_NO_FES = ("b_p", "drive_f0", "drive_half_width", "drive_rms", "gyro_noise")
 
 
 # --------------------------------------------------------------------------------------
@@ -287,8 +290,9 @@ class WhittleProblem(FreeSpace):
         return (jnp.asarray(self.I), self.params0, {k: jnp.asarray(v) for k, v in self.drive0.items()})
 
     def evaluate(self, x):
-        """(Ī (K,), ∂log Ī/∂x (K, P), c (C, n_max), gyro noise) at natural x: one compiled call (the model's
-        linearisation is traced once per structure and serves the fit, its errors and its spectra)."""
+        """(Ī (K,), ∂log Ī/∂x (K, P), c (C, n_max), gyro noise, reflex weight (C, M)) at natural x: one
+        compiled call (the model's linearisation is traced once per structure and serves the fit, its
+        errors and its spectra; the weight is :func:`~wristjax.inference.whittle.rate_response`'s)."""
         return self.compiled["evaluate"](jnp.asarray(x), *self._args())
 
     def expected(self, x):
@@ -307,7 +311,7 @@ class WhittleProblem(FreeSpace):
 
     def autocov(self, x):
         """(c (C, n_max) autocovariance of each condition's noiseless rate [(rad/s)²], gyro noise)."""
-        _, _, c, noise = self.evaluate(x)
+        _, _, c, noise, _ = self.evaluate(x)
         return c, noise
 
     def log_jacobian(self, x):
@@ -318,7 +322,7 @@ class WhittleProblem(FreeSpace):
         """Deviance residuals r (K,) and their Jacobian ∂r/∂z (K, P) from :meth:`evaluate` (chain rule:
         ∂r/∂z = (∂r/∂log Ī) ∂log Ī/∂x dx/dz)."""
         x, dxdz = natural(jnp.asarray(z), self.spec)
-        E, L, _, _ = self.evaluate(x)
+        E, L = self.evaluate(x)[:2]
         r, slope = deviance_slope(jnp.asarray(self.I), E)
         return r, slope[:, None] * L * dxdz[None, :]
 
@@ -351,12 +355,11 @@ def _compiled(spec, C, seg_cond, seg_shapes, fs, n_grid, n_max, variant, u_h):
         """(autocovariance (C, n_max) of each condition's rate without noise, gyro noise, all ok)."""
         p, d = apply_free(xv, spec, p0, d0)
         drv = TremorDrive(d["drive_f0"], d["drive_half_width"], d["drive_rms"])
-        lin = linearise(p, C[:, 0], C[:, 1], variant=variant, u_h=u_h, eq_options=EQ_OPTIONS)
-        H = frequency_response(lin, jnp.asarray(fgrid))["omega"]
+        H, lin, weight = rate_response(p, drv, C[:, 0], C[:, 1], jnp.asarray(fgrid), variant=variant, u_h=u_h)
         S = jnp.abs(H) ** 2 * drive_psd(drv, jnp.asarray(fgrid))
-        return autocovariance_from_psd(S, fs, n_max), d["gyro_noise"], jnp.all(lin.ok)
+        return autocovariance_from_psd(S, fs, n_max), d["gyro_noise"], jnp.all(lin.ok), weight
 
-    def periodograms(c, noise, ok):
+    def periodograms(c, noise, ok, weight=None):
         E = jnp.concatenate([expected_periodogram(c[ci], n, k, fs, noise ** 2)
                              for ci, (n, k) in zip(seg_cond, seg_shapes, strict=True)])
         return jnp.where(ok, E, jnp.nan)
@@ -369,12 +372,12 @@ def _compiled(spec, C, seg_cond, seg_shapes, fs, n_grid, n_max, variant, u_h):
 
     def evaluate(xv, I, p0, d0):
         def log_e(xv):
-            c, noise, ok = autocov(xv, I, p0, d0)
+            c, noise, ok, weight = autocov(xv, I, p0, d0)
             E = periodograms(c, noise, ok)
-            return jnp.log(E), (E, c, noise)
+            return jnp.log(E), (E, c, noise, weight)
 
-        L, (E, c, noise) = jax.jacfwd(log_e, has_aux=True)(xv)
-        return E, L, c, noise
+        L, (E, c, noise, weight) = jax.jacfwd(log_e, has_aux=True)(xv)
+        return E, L, c, noise, weight
 
     fns = dict(evaluate=jax.jit(evaluate), value_and_grad=jax.jit(jax.value_and_grad(nll)),
                hessian=jax.jit(jax.hessian(nll)))

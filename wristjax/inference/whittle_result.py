@@ -140,7 +140,11 @@ class WhittleResult:
         return "\n".join(lines)
 
 
-def _assumptions(prob) -> list:
+#: reflex weights Φ(z*/σ_z) strictly inside this range mark a spindle that the tremor switches on and off
+SWITCHING_WEIGHT = (0.02, 0.98)
+
+
+def _assumptions(prob, weight=None) -> list:
     names = set(prob.names)
     p0 = prob.params0
     fes = any(s.e_af > 0 or s.e_ae > 0 for s in prob.segments)
@@ -152,12 +156,28 @@ def _assumptions(prob) -> list:
     if held:
         out.append("held at params0 (not fitted): " + ", ".join(held) + "; every other model parameter too")
     if not fes:
+        tied = [n for n in ("F0", "k_p", "b_p") if n not in names] + ["tendon", "reflex"]
         out.append("no FES condition: the data give only |H_w(f)|^2 G(f) at one operating point; the muscle "
-                   "parameters (F0, k_p, b_p, tendon, reflex) cannot be told apart from the drive's spectral "
-                   "shape and rms, so they come from params0 and the drive estimates are conditional on them")
-    for c in prob.conditions:
+                   f"and joint parameters ({', '.join(tied)}) cannot be told apart from the drive's spectral "
+                   "shape and rms, so they come from params0 and every estimate is conditional on them"
+                   + ("; b_p is identified only through the width of the rest posture's own resonance, given "
+                      "J and the muscles" if "b_p" in names else ""))
+    names_m = list(p0.muscles.names)
+    for ci, c in enumerate(prob.conditions):
         out.append(f"condition e_af={c[0]:.4g}, e_ae={c[1]:.4g}: linearised about its solved equilibrium "
                    f"(variant {prob.variant}, u_h={prob.u_h if prob.u_h is not None else 0})")
+        if weight is None or prob.variant != "full":
+            continue
+        w = np.asarray(weight)[ci]
+        sw = [f"{names_m[m]} (taut {w[m]:.0%} of the time)" for m in range(w.size)
+              if SWITCHING_WEIGHT[0] < w[m] < SWITCHING_WEIGHT[1]]
+        if sw:
+            out.append(f"condition e_af={c[0]:.4g}, e_ae={c[1]:.4g}: the tremor switches the stretch reflex of "
+                       f"{', '.join(sw)} on and off (its spindle rests near its threshold); its gain is the "
+                       "statistical linearisation Φ(z*/σ_z), and the response there is far from linear (measured on "
+                       "simulations at rest, benchmarks/whittle_transfer_check.py: |H| 0.8-1.8x and up to 53 "
+                       "degrees off the linearisation, coherence below 0.7 outside 3-6 Hz): read the estimates "
+                       "that this condition carries with care")
     out.append(f"Whittle likelihood over {prob.band[0]:g}-{prob.band[1]:g} Hz (debiased: the exact expected "
                f"periodogram of each segment); gyroscope bias and drift are not identified (they live at f ~ 0)")
     out.append("the drive is a stationary resonator-filtered white noise (TremorDrive) within each segment")
@@ -220,7 +240,7 @@ def build_result(prob, z_best, *, status, message, history, t_start, t_first_ste
         raise ValueError(f"covariance must be one of {COVARIANCE_METHODS}, got {covariance!r}")
     x_best, dxdz = prob.natural(z_best)
     xj = jnp.asarray(x_best)
-    E, L, _, _ = (np.asarray(v) for v in prob.evaluate(xj))
+    E, L, _, _, weight = (np.asarray(v) for v in prob.evaluate(xj))
     nll = float(np.sum(np.log(E) + prob.I / E))
     g = np.sum((1.0 - prob.I / E)[:, None] * L, axis=0)  # ∂ℓ/∂x = Σ_k (1 - I_k/Ī_k) ∂log Ī_k/∂x
     H = np.asarray(prob.hessian(xj)) if (hessian or covariance == "hessian") else None
@@ -235,14 +255,16 @@ def build_result(prob, z_best, *, status, message, history, t_start, t_first_ste
     extra = dict(unpack=prob.unpack, covariance_method=covariance, block_hz=float(block_hz),
                  n_blocks=covs["n_blocks"],
                  stderr_by_method={k: v["se"] for k, v in covs.items() if isinstance(v, dict)},
-                 cov_by_method={k: v["cov"] for k, v in covs.items() if isinstance(v, dict)})
+                 cov_by_method={k: v["cov"] for k, v in covs.items() if isinstance(v, dict)},
+                 reflex_weight=weight)
     if H is not None:
         extra["hessian_asymmetry"] = float(np.max(np.abs(H - H.T)) / max(np.max(np.abs(H)), 1e-300))
     return WhittleResult(params=params, drive=drive, gyro_noise=noise, names=prob.names,
                          units=[fp.unit for fp in prob.spec], start=x0, estimates=np.asarray(x_best),
                          stderr=unc["se"], cov=unc["cov"], corr=unc["corr"], stderr_fisher=covs["fisher"]["se"],
                          hessian=H, gradient=np.asarray(g), nll=float(nll), nll_start=nll0,
-                         unidentifiable=unc["messages"], assumptions=_assumptions(prob), segments=list(prob.segments),
+                         unidentifiable=unc["messages"], assumptions=_assumptions(prob, weight),
+                         segments=list(prob.segments),
                          band=prob.band, fs=prob.fs, freq=prob.freq, periodogram=prob.I, expected=E,
                          seg_index=prob.seg_index, status=status, message=message, n_steps=int(len(history)),
                          loss_history=history, wall_time=time.time() - t_start,
