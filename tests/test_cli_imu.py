@@ -75,7 +75,8 @@ def test_imu_bad_options_name_the_flag(trace, tmp_path, capsys, extra, words):
 
 def test_prescribe_summary(trace, tmp_path):
     out = tmp_path / "pr"
-    argv = ["prescribe", str(trace), "--out", str(out), "--variant", "simplified", "--n-samples", "4", "--n-u", "9"]
+    argv = ["prescribe", str(trace), "--out", str(out), "--variant", "simplified", "--n-samples", "4", "--n-u", "9",
+            "--simulate-check", "8"]
     assert main(argv) == 0
     s = json.loads((out / "summary.json").read_text())
     assert {"episodes", "fit", "prescription", "assumptions"} <= set(s)
@@ -94,6 +95,10 @@ def test_prescribe_summary(trace, tmp_path):
             "pulse_amplitude_a"} <= set(p)
     lo, hi = p["predicted_reduction_interval"]
     assert lo <= p["predicted_reduction"] <= hi
+    # the no-FES default also fits the passive joint damping; the nonlinear check ran 8 s
+    assert {"estimate", "stderr", "unit"} <= set(s["fit"]["b_p"])
+    sim = p["simulated_check"]
+    assert sim["duration_s"] == 8.0 and math.isfinite(sim["reduction"]) and sim["rms_off"] > sim["rms_on"] > 0
     assert p["predicted_reduction"] >= p["target_reduction"] or p["warnings"]
     assert all(isinstance(a, str) for a in s["assumptions"])
     assert any("Whittle likelihood" in a for a in s["assumptions"])
@@ -114,6 +119,8 @@ def test_prescribe_recording_format_and_errors(tmp_path, capsys, trace):
     assert "sinusoid_simplified.csv" in err and "window" in err
     assert main(["prescribe", str(trace), "--out", str(tmp_path / "c"), "--target", "1.2"]) == 2
     assert "--target" in capsys.readouterr().err
+    assert main(["prescribe", str(trace), "--out", str(tmp_path / "c"), "--simulate-check", "3"]) == 2
+    assert "--simulate-check" in capsys.readouterr().err
     assert not (tmp_path / "c").exists()
 
 

@@ -18,6 +18,7 @@ from wristjax.prescription import (  # noqa: E402
     drive_from_episodes,
     prescribe,
     pulse_amplitudes,
+    simulated_reduction,
 )
 from wristjax.signal import bandpass  # noqa: E402
 
@@ -49,6 +50,13 @@ def test_prediction_matches_a_simulated_stochastic_drive(pres):
     simulated = 1.0 - rms[1] / rms[0]
     assert pres.reachable and pres.predicted_reduction >= pres.target_reduction
     assert simulated == pytest.approx(pres.predicted_reduction, abs=0.03)
+    # the library's check (``wristjax prescribe --simulate-check``) is this computation
+    sim = simulated_reduction(P, DRIVE, pres.e_af, pres.e_ae, band=pres.band, duration=T,
+                              key=jax.random.PRNGKey(3), variant=VARIANT)
+    assert sim["reduction"] == pytest.approx(simulated, abs=1e-12)
+    assert sim["rms_off"] == pytest.approx(rms[0], rel=1e-12)
+    with pytest.raises(ValueError, match="duration"):
+        simulated_reduction(P, DRIVE, pres.e_af, pres.e_ae, duration=4.0)
 
 
 def test_chosen_point_recomputed_independently(pres):

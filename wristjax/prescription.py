@@ -45,18 +45,20 @@ import jax.numpy as jnp
 import numpy as np
 
 from .data.episodes import DEFAULTS as EPISODE_DEFAULTS
+from .dynamics import simulate
 from .handles import apply_handles, parse_handle, split_handle
 from .impedance import impedance_at
+from .inputs import make_inputs
 from .inference.whittle import rate_response
 from .params import JOINT_FIELDS, MUSCLE_FIELDS, Params
 from .physics.fes import spatial_recruitment, temporal_mean_steady
 from .statics import f0 as c0_point
-from .signal import check_band
+from .signal import bandpass, check_band
 from .statics import zero_torque_curve
-from .tremor.stochastic import TremorDrive, drive_psd
+from .tremor.stochastic import TremorDrive, drive_psd, drive_signal
 
 __all__ = ["Prescription", "prescribe", "reduction_curve", "pulse_amplitudes", "channel_excitation",
-           "drive_from_episodes", "DRIVE_NAMES"]
+           "drive_from_episodes", "simulated_reduction", "DRIVE_NAMES"]
 
 #: the drive handles a covariance may name (each also as ``drive_<name>`` / ``tremor_<name>``)
 DRIVE_NAMES = ("f0", "half_width", "rms")
@@ -536,6 +538,44 @@ def prescribe(params: Params, drive: TremorDrive, *, covariance=None, target_red
                         pulse_amplitude=tuple(float(a) for a in pa["amplitude"]),
                         pulse_ok=tuple(bool(o) for o in pa["ok"]), curve=curve_out, drive=drive, band=band,
                         warnings=warn, assumptions=assumptions, n_samples=n_used)
+
+
+def simulated_reduction(params: Params, drive: TremorDrive, e_af: float, e_ae: float, *, band=BAND,
+                        duration: float = 30.0, key=None, variant: str = "full", skip: float = 3.0) -> dict:
+    """The tremor-band rate-rms reduction simulated under one drive realisation: a check of the linear prediction.
+
+    The nonlinear model (:func:`wristjax.simulate`, default step) runs ``duration`` seconds with and
+    without the co-activation under the same realisation of the drive (:func:`wristjax.drive_signal`,
+    1 ms samples), so the ratio's sampling error is far below either rms's; the rate (1 kHz samples) is
+    band-passed (:func:`wristjax.signal.bandpass`) and its rms taken after ``skip`` seconds (the start
+    transient) and before the last second (the filter's edge).  Where the model is not linear at the
+    tremor's amplitude (e.g. a spindle at its threshold at rest, full model) this differs from the
+    :func:`prescribe` figure.
+
+    Args:
+        params: :class:`~wristjax.params.Params`; drive: :class:`TremorDrive`; e_af, e_ae: the
+            co-activation (FES excitations in [0, 1]); band: (lo, hi) [Hz]; duration [s] (> skip + 2);
+            key: ``jax.random`` key of the realisation (default PRNGKey(0)); variant: "full" or
+            "simplified"; skip [s].
+
+    Returns:
+        dict: ``reduction`` 1 - rms_on / rms_off, ``rms_off``, ``rms_on`` [rad/s], ``duration_s``.
+    """
+    lo, hi = check_band(band)
+    if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > skip + 2.0):
+        raise ValueError(f"duration must exceed skip + 2 s = {skip + 2.0:g} s, got {duration!r}")
+    key = jax.random.PRNGKey(0) if key is None else key
+    m_e = drive_signal(key, drive, duration=float(duration) + 0.01)
+    rms = []
+    for ef, ee in ((0.0, 0.0), (float(e_af), float(e_ae))):
+        inp = make_inputs(params.n_muscles, e_af=ef, e_ae=ee, M_e=m_e)
+        tr = simulate(params, inp, duration=float(duration), variant=variant, save_every=5)  # 1 ms samples
+        om = np.asarray(tr.omega)
+        if not np.all(np.isfinite(om)):
+            raise ValueError(f"simulated_reduction: the simulation at e_af={ef:g}, e_ae={ee:g} produced NaN")
+        w = np.asarray(bandpass(om, 1000.0, lo, hi))
+        rms.append(float(np.sqrt(np.mean(w[int(skip * 1000):-1000] ** 2))))
+    return dict(reduction=1.0 - rms[1] / rms[0], rms_off=rms[0], rms_on=rms[1], duration_s=float(duration))
 
 
 def drive_from_episodes(params: Params, episodes, *, band=BAND, n_freq: int = 121, variant: str = "full"):

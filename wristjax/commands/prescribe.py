@@ -27,12 +27,15 @@ from ..inference.whittle_fit import DEFAULT_FREE_NO_FES, DOMINANT_OFFSET_HZ, dom
 from ..inference.whittle_result import COVARIANCE_METHODS, spectrum_check
 from ..io import save_figure, write_json
 from ..plotting import plot_episodes, plot_whittle_spectrum, pyplot
-from ..prescription import drive_from_episodes, prescribe
+from ..prescription import drive_from_episodes, prescribe, simulated_reduction
 from ..signal import welch_psd
 from ..tremor.stochastic import drive_psd
 from ._common import add_shared_options, load_params_from_args, progress, start_output
 from .imu import add_imu_options, axis_summary, episodes_from_args, load_imu_from_args
 
+#: |simulated - predicted| reduction above which ``--simulate-check`` warns (the linearisation's documented
+#: small-signal error is 0.03; tests/test_prescribe.py)
+SIMULATION_TOLERANCE = 0.1
 #: model handles given a relative prior standard error when nothing was fitted (``--prior-se``)
 PRIOR_HANDLES = ("F0", "k_p", "b_p")
 #: band [Hz] of the Whittle drive fit on a trace's episodes: the episodes keep voluntary-movement power below
@@ -76,6 +79,9 @@ def register(sub) -> None:
                    "(default: %(default)s)")
     p.add_argument("--covariance", default="sandwich", choices=list(COVARIANCE_METHODS), help="standard errors of "
                    "the Whittle drive fit (default: %(default)s; see wristjax.fit_whittle)")
+    p.add_argument("--simulate-check", type=float, default=30.0, help="seconds of nonlinear simulation under one "
+                   "drive realisation, with and without the prescribed co-activation, to check the linear "
+                   "prediction (wristjax.prescription.simulated_reduction; 0: skip; default: %(default)s)")
     add_imu_options(p)
     p.set_defaults(func=run)
 
@@ -275,6 +281,8 @@ def _check_args(args) -> None:
         raise ValueError(f"--prior-se must be >= 0, got {args.prior_se}")
     if not (np.isfinite(args.max_peak_offset) and args.max_peak_offset > 0):
         raise ValueError(f"--max-peak-offset must be > 0 Hz, got {args.max_peak_offset}")
+    if not (args.simulate_check == 0 or (np.isfinite(args.simulate_check) and args.simulate_check >= 6)):
+        raise ValueError(f"--simulate-check must be 0 (skip) or at least 6 s, got {args.simulate_check}")
     if args.n_samples < 2 or args.n_u < 3:
         raise ValueError(f"--n-samples must be >= 2 and --n-u >= 3, got {args.n_samples} and {args.n_u}")
 
@@ -298,6 +306,19 @@ def run(args: argparse.Namespace) -> int:
                      pulse_width=args.pulse_width, pulse_frequency=args.pulse_frequency, band=_band_of(episodes),
                      n_u=args.n_u, n_samples=args.n_samples, key=jax.random.PRNGKey(args.seed), variant=args.variant,
                      max_amplitude=args.max_amplitude)
+    sim = None
+    if args.simulate_check > 0:
+        progress(f"checking the prediction: {args.simulate_check:g} s of the nonlinear model under one drive "
+                 "realisation, with and without the co-activation")
+        sim = simulated_reduction(ident["params"], ident["drive"], pres.e_af, pres.e_ae, band=pres.band,
+                                  duration=args.simulate_check, key=jax.random.PRNGKey(args.seed),
+                                  variant=args.variant)
+        if abs(sim["reduction"] - pres.predicted_reduction) > SIMULATION_TOLERANCE:
+            pres.warnings.append(
+                f"the nonlinear model under one drive realisation gives a reduction of {sim['reduction']:.1%}, "
+                f"{sim['reduction'] - pres.predicted_reduction:+.1%} from the linear prediction "
+                f"{pres.predicted_reduction:.1%}: the tremor is not small-signal for this model (read the "
+                "prediction with care)")
     out = start_output(args, args.out, params)
     plot_prescription(pres, out / "prescription.png")
     check = None
@@ -324,7 +345,7 @@ def run(args: argparse.Namespace) -> int:
                                                            covariance=ident["whittle"].extra["covariance_method"],
                                                            band_hz=list(ident["whittle"].band),
                                                            wall_s=ident["whittle"].wall_time),
-        fit=ident["fit"], prescription=pres.to_dict(),
+        fit=ident["fit"], prescription=dict(pres.to_dict(), simulated_check=sim),
         assumptions=trace["assumptions"] + ident["assumptions"] + pres.assumptions, warnings=pres.warnings,
         curve={k: np.asarray(v).tolist() for k, v in pres.curve.items()},
         figures=["prescription.png", "spectrum.png", "episodes.png"])
@@ -334,6 +355,9 @@ def run(args: argparse.Namespace) -> int:
           f"{pres.pulse_amplitude[0] * 1e3:.2f} mA (flexor), {pres.pulse_amplitude[1] * 1e3:.2f} mA (extensor) at "
           f"{pres.pulse_width * 1e6:g} µs, {pres.pulse_frequency:g} Hz; predicted reduction "
           f"{pres.predicted_reduction:.1%}" + (f" (interval {lo_hi[0]:.1%} - {lo_hi[1]:.1%})" if lo_hi else ""))
+    if sim is not None:
+        print(f"simulated check: {sim['duration_s']:g} s of the nonlinear model under one drive realisation: "
+              f"reduction {sim['reduction']:.1%} (linear prediction {pres.predicted_reduction:.1%})")
     if check is not None:
         print(f"spectrum check on the fitted episodes: peak {check['peak_model_hz']:.2f} Hz model vs "
               f"{check['peak_measured_hz']:.2f} Hz measured; 3-8 Hz power model/measured "
