@@ -485,6 +485,11 @@ print(f"u_c0 = {pres.u_c0:.3f} (e_af {pres.e_af:.3f}, e_ae {pres.e_ae:.3f}); pul
 print(f"predicted reduction {pres.predicted_reduction:.1%} (interval {lo:.1%}-{hi:.1%})")
 for w in pres.warnings:
     print("warning:", w)
+# the linear prediction against the nonlinear model under one realisation of the fitted drive
+from wristjax.prescription import simulated_reduction
+sim = simulated_reduction(whittle.params, whittle.drive, pres.e_af, pres.e_ae, band=pres.band,
+                          duration=8.0 if QUICK else 30.0, variant=VARIANT)
+print(f"simulated ({sim['duration_s']:g} s, nonlinear model): reduction {sim['reduction']:.1%}")
 c = pres.curve
 plt.figure(figsize=(6, 3.5))
 plt.plot(c["u_c0"], c["reduction"], label="predicted reduction")
@@ -504,7 +509,8 @@ flattens it (held at the default, the fitted spectrum had two humps and peaked 0
 predicted spectrum peaks at 4.94 Hz as measured and has the measured 3–8 Hz power (ratio 1.04).  The
 model predicts that a co-contraction u_c0 ≈ 0.12 on the zero-torque curve (flexor and extensor
 excitations ≈ 0.14 and 0.09, about 17 and 16 mA at 250 µs and 40 Hz) halves the tremor-band
-angular-rate rms, interval roughly 38–59 % (32 draws).  That interval comes from the fitted errors and
+angular-rate rms, interval roughly 38–59 % (32 draws); the nonlinear model, simulated for 30 s under one
+realisation of the fitted drive with and without that co-activation, gives 47.9 %.  That interval comes from the fitted errors and
 the *assumed* 20 % prior on F0 and k_p; the small-signal response, the default muscles and the
 single-resonance drive are the other assumptions.  A recording with at least one FES condition, fitted
 with `wristjax.fit_whittle`, is what would identify the muscles and narrow it."""),
