@@ -103,6 +103,10 @@ def test_prescribe_summary(trace, tmp_path):
     assert all(isinstance(a, str) for a in s["assumptions"])
     assert any("Whittle likelihood" in a for a in s["assumptions"])
     assert any("no FES condition" in a for a in s["assumptions"])
+    # the fit's stability check: one condition (FES off), the simplified model's rest response is stable
+    (st,) = s["whittle"]["stability"]
+    assert st["stable"] and st["abscissa_per_s"] < 0 and st["e_af"] == 0.0 == st["e_ae"]
+    assert not any("UNSTABLE" in w for w in p["warnings"])
     for fig in s["figures"]:
         assert (out / fig).stat().st_size > 0
 

@@ -111,6 +111,25 @@ def test_uncertainty_band_from_a_covariance(pres):
     assert pz.predicted_reduction_interval == pytest.approx((pz.predicted_reduction,) * 2, abs=1e-9)
 
 
+def test_stability_of_the_reference_and_the_prescribed_point(pres):
+    """Both linear responses the prediction uses are checked: the simplified model has no delayed loop, so its
+    rightmost root is the rightmost eigenvalue of A0 among the modes that move the joint (an independent
+    numpy eigen-decomposition of the same linearisation); both are stable with the defaults."""
+    from wristjax.inference.whittle import rate_response
+    ref, at = pres.stability
+    assert (ref["e_af"], ref["e_ae"]) == (0.0, 0.0)
+    assert (at["e_af"], at["e_ae"]) == pytest.approx((pres.e_af, pres.e_ae))
+    _, lin, _ = rate_response(P, DRIVE, np.array([0.0, pres.e_af]), np.array([0.0, pres.e_ae]), np.array([5.0]),
+                              variant=VARIANT)
+    for i, st in enumerate((ref, at)):
+        ev, V = np.linalg.eig(np.asarray(lin.A0)[i])
+        moves = np.abs(V[:2, :]).max(axis=0) > 1e-9  # θ, ω are the first two states
+        top = ev[moves][np.argmax(ev[moves].real)]
+        assert st["stable"] and st["abscissa_per_s"] == pytest.approx(top.real, rel=1e-8, abs=1e-10)
+    assert not any("unstable" in w for w in pres.warnings)
+    assert pres.to_dict()["stability"] == pres.stability
+
+
 def test_out_of_reach_target_warns(pres):
     top = float(np.max(pres.curve["reduction"]))
     pr = prescribe(P, DRIVE, target_reduction=min(0.999, top + 0.05), **KW)

@@ -121,6 +121,18 @@ def test_single_seed_recovery_on_the_passive_joint(passive_case):
         e, s = res.estimate(n)
         assert np.isfinite(s) and s > 0
         assert abs(e - truth[n]) <= 3 * s, (n, e, s, truth[n])
+    # the stability check at the best point: the passive joint's roots are those of J s² + b_p s + k = 0,
+    # k = d(M_p - M_g)/dθ at θ* by finite differences of the joint's moments (an independent reference)
+    (st,) = res.extra["stability"]
+    jp = res.params.joint
+    th = float(wj.linear.linearise(res.params, 0.0, 0.0, variant="no_muscle").theta)
+    h = 1e-6
+    k = float((wj.linear.passive_moment(th + h, 0.0, jp) - wj.linear.gravity_moment(th + h, jp)
+               - wj.linear.passive_moment(th - h, 0.0, jp) + wj.linear.gravity_moment(th - h, jp)) / (2 * h))
+    s_ref = np.roots([float(jp.J), float(jp.b_p), k])
+    top = s_ref[np.argmax(s_ref.real)]
+    assert st["stable"] and st["abscissa_per_s"] == pytest.approx(top.real, rel=1e-6)
+    assert st["frequency_hz"] == pytest.approx(abs(top.imag) / (2 * np.pi), rel=1e-6)
     by = res.extra["stderr_by_method"]
     assert set(by) == {"sandwich", "block_sandwich", "fisher", "hessian"}
     np.testing.assert_array_equal(res.stderr, by[res.extra["covariance_method"]])
@@ -258,3 +270,27 @@ def test_whittle_linearisation_is_ok_where_three_polish_steps_were_not():
     assert bool(good.ok) and float(good.rate_residual) < 1e-10
     out = wj.model_rate_psd(p, TRUE_DRIVE, 0.0, 0.0, jnp.linspace(1.0, 15.0, 8), variant="full")
     assert bool(out["ok"]) and np.all(np.isfinite(np.asarray(out["psd"])))
+
+
+@pytest.mark.slow
+def test_condition_stability_of_the_full_model_matches_simulation():
+    """The full model with the defaults: the linear response at rest (FES off) is flagged unstable and a
+    C0 co-contraction stable; a simulation from θ* + 1e-6 rad (an independent reference) grows into a
+    limit cycle at rest and decays on C0 (benchmarks/rest_limit_cycle.py measures the same)."""
+    from wristjax.inference.whittle import condition_stability
+    p = wj.default_params()
+    ea, ee = (float(v) for v in wj.statics.f0(wj.statics.zero_torque_curve(p, 101), 0.5))
+    st = condition_stability(p, wj.TremorDrive(5.0, 0.5, 0.01), jnp.array([0.0, ea]), jnp.array([0.0, ee]))
+    stable = np.asarray(st["stable"])
+    assert not stable[0] and stable[1]
+    assert float(st["abscissa"][0]) > 10.0 and 10.0 < float(st["frequency_hz"][0]) < 20.0
+    for (e_af, e_ae), grows in (((0.0, 0.0), True), ((ea, ee), False)):
+        th = float(wj.linear.linearise(p, e_af, e_ae).theta)
+        tr = wj.simulate(p, wj.make_inputs(3, e_af=e_af, e_ae=e_ae), duration=5.0, save_every=10,
+                         theta0=th + 1e-6)
+        t, w = np.asarray(tr.t), np.asarray(tr.omega)
+        late = w[t > 4.0].std()
+        if grows:
+            assert late > 1e-4, late  # from ~1e-6 rad/s to the limit cycle's ~5e-3
+        else:
+            assert late < 1e-9, late

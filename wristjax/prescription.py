@@ -49,7 +49,7 @@ from .dynamics import simulate
 from .handles import apply_handles, parse_handle, split_handle
 from .impedance import impedance_at
 from .inputs import make_inputs
-from .inference.whittle import rate_response
+from .inference.whittle import rate_response, stability_check
 from .params import JOINT_FIELDS, MUSCLE_FIELDS, Params
 from .physics.fes import spatial_recruitment, temporal_mean_steady
 from .statics import f0 as c0_point
@@ -88,6 +88,10 @@ class Prescription:
         warnings: human-readable warnings (target out of reach, predicted amplification,
             unreachable pulse amplitude, failed linearisations); assumptions: list of strings.
         n_samples: parameter draws used (0 without covariance).
+        stability: ``[reference, prescribed]``: the unstimulated wrist's and the prescribed co-activation's
+            ``{e_af, e_ae, abscissa_per_s, frequency_hz, stable}``
+            (:func:`wristjax.inference.whittle.stability_check`: the rightmost root of the linear response the
+            prediction uses; an unstable one describes no stationary response and is warned about).
     """
 
     target_reduction: float
@@ -108,6 +112,7 @@ class Prescription:
     warnings: list = field(default_factory=list)
     assumptions: list = field(default_factory=list)
     n_samples: int = 0
+    stability: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         """JSON-ready summary (the ``prescription`` entry of ``wristjax prescribe``'s summary.json)."""
@@ -121,7 +126,8 @@ class Prescription:
                     pulse_amplitude_ok=dict(flexor=self.pulse_ok[0], extensor=self.pulse_ok[1]),
                     drive=dict(f0_hz=float(self.drive.f0), half_width_hz=float(self.drive.half_width),
                                rms_n_m=float(self.drive.rms)),
-                    band_hz=list(self.band), n_samples=self.n_samples, warnings=list(self.warnings))
+                    band_hz=list(self.band), n_samples=self.n_samples, warnings=list(self.warnings),
+                    stability=list(self.stability))
 
 
 # --------------------------------------------------------------------------------------
@@ -508,6 +514,14 @@ def prescribe(params: Params, drive: TremorDrive, *, covariance=None, target_red
         if not pa["ok"][c]:
             warn.append(f"{name} channel: excitation {(ef, ee)[c]:.3f} needs more than max_amplitude = "
                         f"{max_amplitude:g} A at {pulse_width * 1e6:g} µs, {pulse_frequency:g} Hz")
+    stab = stability_check(params, drive, [[0.0, 0.0], [ef, ee]], variant=variant)
+    for st, what in zip(stab, ("the unstimulated wrist (the reference of the reduction)",
+                               "the prescribed co-activation"), strict=True):
+        if not st["stable"]:
+            warn.append(f"{what}: the linear response is unstable (root {st['abscissa_per_s']:+.1f} /s at "
+                        f"{st['frequency_hz']:.1f} Hz): the nonlinear model leaves that equilibrium for a reflex "
+                        "limit cycle and the linear prediction there describes no stationary response; check the "
+                        "reduction by simulation (simulated_reduction, `wristjax prescribe --simulate-check`)")
     curve_out = dict(u_c0=rc["u_c0"], e_af=rc["e_af"], e_ae=rc["e_ae"], reduction=rc["reduction"],
                      rate_rms_ratio=rc["rate_rms_ratio"], ok=rc["ok"])
     interval_at = u_interval = None
@@ -537,7 +551,7 @@ def prescribe(params: Params, drive: TremorDrive, *, covariance=None, target_red
                         pulse_frequency=float(pulse_frequency),
                         pulse_amplitude=tuple(float(a) for a in pa["amplitude"]),
                         pulse_ok=tuple(bool(o) for o in pa["ok"]), curve=curve_out, drive=drive, band=band,
-                        warnings=warn, assumptions=assumptions, n_samples=n_used)
+                        warnings=warn, assumptions=assumptions, n_samples=n_used, stability=stab)
 
 
 def simulated_reduction(params: Params, drive: TremorDrive, e_af: float, e_ae: float, *, band=BAND,

@@ -24,7 +24,7 @@ from ..impedance import impedance_at
 from ..inference import fit
 from ..inference.whittle import WhittleSegment
 from ..inference.whittle_fit import DEFAULT_FREE_NO_FES, DOMINANT_OFFSET_HZ, dominant_episodes, fit_whittle
-from ..inference.whittle_result import COVARIANCE_METHODS, spectrum_check
+from ..inference.whittle_result import COVARIANCE_METHODS, spectrum_check, unstable_message
 from ..io import save_figure, write_json
 from ..plotting import plot_episodes, plot_whittle_spectrum, pyplot
 from ..prescription import drive_from_episodes, prescribe, simulated_reduction
@@ -319,6 +319,10 @@ def run(args: argparse.Namespace) -> int:
                 f"{sim['reduction'] - pres.predicted_reduction:+.1%} from the linear prediction "
                 f"{pres.predicted_reduction:.1%}: the tremor is not small-signal for this model (read the "
                 "prediction with care)")
+    if ident["whittle"] is not None:
+        msg = unstable_message(ident["whittle"].extra.get("stability") or [])
+        if msg:
+            pres.warnings.append("fit: " + msg)
     out = start_output(args, args.out, params)
     plot_prescription(pres, out / "prescription.png")
     check = None
@@ -344,7 +348,8 @@ def run(args: argparse.Namespace) -> int:
                                                            message=ident["whittle"].message,
                                                            covariance=ident["whittle"].extra["covariance_method"],
                                                            band_hz=list(ident["whittle"].band),
-                                                           wall_s=ident["whittle"].wall_time),
+                                                           wall_s=ident["whittle"].wall_time,
+                                                           stability=ident["whittle"].extra.get("stability")),
         fit=ident["fit"], prescription=dict(pres.to_dict(), simulated_check=sim),
         assumptions=trace["assumptions"] + ident["assumptions"] + pres.assumptions, warnings=pres.warnings,
         curve={k: np.asarray(v).tolist() for k, v in pres.curve.items()},

@@ -53,10 +53,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..linear import frequency_response, linearise, statistical_reflex
+from ..linear import characteristic_roots, frequency_response, linearise, statistical_reflex
 from ..tremor.stochastic import TremorDrive, drive_psd
 
 __all__ = ["WHITTLE_BAND", "EQ_OPTIONS", "REFLEX_GRID", "WhittleSegment", "periodogram", "rate_response",
+           "condition_stability", "stability_check",
            "model_rate_psd", "autocovariance_from_psd", "expected_periodogram", "expected_welch", "deviance_residuals",
            "deviance_slope", "whittle_nll", "periodogram_covariance", "score_blocks"]
 
@@ -136,6 +137,50 @@ def rate_response(params, drive: TremorDrive, e_af, e_ae, frequencies, *, varian
     else:
         weight = jnp.ones(lin.theta.shape + (params.n_muscles,), lin.theta.dtype)
     return frequency_response(lin, frequencies)["omega"], lin, weight
+
+
+def condition_stability(params, drive: TremorDrive, e_af, e_ae, *, variant: str = "full", u_h=None,
+                        n_roots: int = 8):
+    """Is the linear response the Whittle likelihood uses a stable one?  Rightmost root at each condition.
+
+    The likelihood reads the periodogram as the drive filtered by :func:`rate_response`'s H_ω(f); that is
+    the spectrum of a stationary process only when the linear system (with the statistically linearised
+    reflex) is stable.  An unstable one (a positive real part of a root of det Δ(s) = 0,
+    :func:`wristjax.linear.characteristic_roots`) has no stationary response: the nonlinear model then
+    leaves its equilibrium and settles on whatever the reflex's clip and the spindle's slack mask allow
+    (with the defaults at rest a 16 Hz limit cycle, ω rms ≈ 5e-3 rad/s: benchmarks/rest_limit_cycle.py),
+    and |H_ω| on the imaginary axis describes no simulated response.
+
+    Args:
+        params, drive, e_af, e_ae, variant, u_h: as :func:`rate_response` (e_af, e_ae scalars or one shape
+            ``B``); n_roots: roots tracked (static int).
+
+    Returns:
+        dict: ``abscissa`` ``B`` [1/s] (largest real part of a converged root; > 0 unstable),
+        ``frequency_hz`` ``B`` (Im s / 2π of that root), ``stable`` ``B`` (bool), ``reflex_weight``
+        ``B + (M,)``.
+    """
+    _, lin, weight = rate_response(params, drive, e_af, e_ae, jnp.zeros((1,)), variant=variant, u_h=u_h)
+    r = characteristic_roots(lin, n_roots=n_roots)
+    roots = r["roots"]
+    k = jnp.argmax(jnp.where(r["converged"], jnp.real(roots), -jnp.inf), axis=-1)
+    top = jnp.take_along_axis(roots, k[..., None], axis=-1)[..., 0]
+    return dict(abscissa=r["abscissa"], frequency_hz=jnp.abs(jnp.imag(top)) / (2 * jnp.pi),
+                stable=r["abscissa"] < 0, reflex_weight=weight)
+
+
+_stability = jax.jit(condition_stability, static_argnames=("variant", "n_roots"))
+
+
+def stability_check(params, drive: TremorDrive, conditions, *, variant: str = "full", u_h=None) -> list:
+    """:func:`condition_stability` at each co-activation of ``conditions`` (C, 2) [e_af, e_ae], as a list of
+    ``{e_af, e_ae, abscissa_per_s, frequency_hz, stable}`` (jitted: one compile per process, variant and C)."""
+    C = np.asarray(conditions, float).reshape(-1, 2)
+    r = _stability(params, drive, jnp.asarray(C[:, 0]), jnp.asarray(C[:, 1]), variant=variant,
+                   u_h=None if u_h is None else jnp.asarray(u_h))
+    return [dict(e_af=float(c[0]), e_ae=float(c[1]), abscissa_per_s=float(a), frequency_hz=float(f), stable=bool(ok))
+            for c, a, f, ok in zip(C, np.asarray(r["abscissa"]), np.asarray(r["frequency_hz"]),
+                                   np.asarray(r["stable"]), strict=True)]
 
 
 def model_rate_psd(params, drive: TremorDrive, e_af, e_ae, frequencies, *, gyro_noise=0.0, fs=None,

@@ -502,7 +502,7 @@ def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None
                 peak_band=(3.0, 8.0), n_steps: int = 60, max_step: float = 0.5, se_tol: float = 0.01,
                 ftol: float = 1e-10,
                 rcond: float = 1e-6, covariance: str = "sandwich", hessian: bool = False, block_hz: float = BLOCK_HZ,
-                progress=None, problem: WhittleProblem | None = None):
+                progress=None, problem: WhittleProblem | None = None, check_stability: bool = True):
     """Fit model parameters and an unknown stochastic tremor drive by the Whittle likelihood.
 
     (Over 80 lines only because this docstring documents every argument; the body is short.)
@@ -539,6 +539,10 @@ def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None
         hessian: also compute the exact Hessian (``result.hessian``, the "hessian" method).
         block_hz: block width [Hz] of the block sandwich.
         progress: callable(message) or False; problem: a prebuilt :class:`WhittleProblem`.
+        check_stability: at the best point, the rightmost characteristic root of each condition's linear
+            response (``extra["stability"]``; a ``RuntimeWarning`` and an assumption line where one is unstable:
+            the likelihood then describes no stationary response).  One compile per process (≈ 25 s for
+            the full model on the 2-core CPU, a few s for the others).
 
     Returns:
         :class:`~wristjax.inference.whittle_result.WhittleResult` (the best point seen, also when the fit
@@ -584,4 +588,4 @@ def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None
         warnings.warn(f"fit_whittle: {message}; kept the best point", RuntimeWarning, stacklevel=2)
     return build_result(prob, np.asarray(state.best_z), status=status, message=message, history=np.array(hist),
                         t_start=t0, t_first_step=t_first, rcond=rcond, covariance=covariance, hessian=hessian,
-                        block_hz=block_hz)
+                        block_hz=block_hz, check_stability=check_stability)

@@ -15,10 +15,10 @@ from .uncertainty import IdentifiabilityWarning, hessian_uncertainty
 from .result import parameter_table
 from ..signal import frame_spectra, spectral_peak
 from .whittle import (autocovariance_from_psd, expected_welch, model_rate_psd, periodogram_covariance,
-                      score_blocks)
+                      score_blocks, stability_check)
 
-__all__ = ["WhittleResult", "build_result", "covariances", "model_meat", "spectrum_check", "COVARIANCE_METHODS",
-           "BLOCK_HZ"]
+__all__ = ["WhittleResult", "build_result", "covariances", "model_meat", "spectrum_check", "unstable_message",
+           "COVARIANCE_METHODS", "BLOCK_HZ"]
 
 
 @dataclass
@@ -49,7 +49,9 @@ class WhittleResult:
         extra: ``covariance_method``; ``stderr_by_method`` / ``cov_by_method`` (every method of
             :func:`covariances`); ``n_blocks``, ``block_hz`` (of the block sandwich); with the Hessian
             ``hessian_asymmetry`` max|H - Hᵀ| / max|H| (symmetrised; a large value means the likelihood is not
-            twice differentiable there, e.g. an equilibrium on a kink); ``unpack`` (used by :meth:`params_at`).
+            twice differentiable there, e.g. an equilibrium on a kink); ``stability`` (per condition
+            ``{e_af, e_ae, abscissa_per_s, frequency_hz, stable}``, :func:`stability_check`; absent with
+            ``check_stability=False``); ``unpack`` (used by :meth:`params_at`).
     """
 
     params: Params
@@ -111,7 +113,8 @@ class WhittleResult:
                     gyro_noise_rad_s=self.gyro_noise, nll=self.nll, status=self.status, message=self.message,
                     band_hz=list(self.band), segments=[dict(t_start_s=s.t_start, t_end_s=s.t_end, e_af=s.e_af,
                                                             e_ae=s.e_ae, label=s.label) for s in self.segments],
-                    unidentifiable=list(self.unidentifiable), assumptions=list(self.assumptions))
+                    unidentifiable=list(self.unidentifiable), assumptions=list(self.assumptions),
+                    stability=self.extra.get("stability"))
 
     def predicted_psd(self, frequencies, e_af=0.0, e_ae=0.0, *, with_noise: bool = True) -> np.ndarray:
         """The fitted model's one-sided angular-rate PSD [(rad/s)²/Hz] at a co-activation, (…, F).
@@ -231,11 +234,27 @@ def covariances(prob, x, dxdz, grad, L, E, H=None, *, rcond, block_hz=BLOCK_HZ) 
     return out
 
 
+def unstable_message(stab: list) -> str | None:
+    """One sentence naming the conditions whose linear response is unstable (None if none is)."""
+    bad = [s for s in stab if not s["stable"]]
+    if not bad:
+        return None
+    where = "; ".join(f"e_af={s['e_af']:.4g}, e_ae={s['e_ae']:.4g}: root {s['abscissa_per_s']:+.1f} /s at "
+                      f"{s['frequency_hz']:.1f} Hz" for s in bad)
+    return (f"the linearised response is UNSTABLE at {len(bad)} condition(s) ({where}): the Whittle likelihood "
+            "there uses |H(f)| of a system with no stationary response, while the nonlinear model leaves that "
+            "equilibrium for a small reflex limit cycle (with the defaults at rest: 16 Hz, rate rms ~5e-3 rad/s, "
+            "benchmarks/results/rest_limit_cycle.md) and responds to the drive with an amplitude-dependent gain; "
+            "the estimates this condition carries (k_p, b_p above all) are not reliable")
+
+
 def build_result(prob, z_best, *, status, message, history, t_start, t_first_step, rcond,
-                 covariance="sandwich", hessian=False, block_hz=BLOCK_HZ) -> WhittleResult:
+                 covariance="sandwich", hessian=False, block_hz=BLOCK_HZ, check_stability=True) -> WhittleResult:
     """Uncertainty (:func:`covariances`; ``covariance`` picks ``stderr``/``cov``), spectra and assumptions at
     the best point.  The exact Hessian is computed only for ``covariance="hessian"`` or ``hessian=True``
-    (its compile is the most expensive piece of a full-model fit)."""
+    (its compile is the most expensive piece of a full-model fit).  ``check_stability``: the rightmost
+    characteristic root at each condition (:func:`stability_check`; ``extra["stability"]``), with a
+    ``RuntimeWarning`` and an assumption line where one is unstable."""
     if covariance not in COVARIANCE_METHODS:
         raise ValueError(f"covariance must be one of {COVARIANCE_METHODS}, got {covariance!r}")
     x_best, dxdz = prob.natural(z_best)
@@ -257,13 +276,20 @@ def build_result(prob, z_best, *, status, message, history, t_start, t_first_ste
                  stderr_by_method={k: v["se"] for k, v in covs.items() if isinstance(v, dict)},
                  cov_by_method={k: v["cov"] for k, v in covs.items() if isinstance(v, dict)},
                  reflex_weight=weight)
+    notes = _assumptions(prob, weight)
+    if check_stability:
+        extra["stability"] = stability_check(params, drive, prob.conditions, variant=prob.variant, u_h=prob.u_h)
+        msg = unstable_message(extra["stability"])
+        if msg:
+            warnings.warn("wristjax.fit_whittle: " + msg, RuntimeWarning, stacklevel=3)
+            notes.append("WARNING: " + msg)
     if H is not None:
         extra["hessian_asymmetry"] = float(np.max(np.abs(H - H.T)) / max(np.max(np.abs(H)), 1e-300))
     return WhittleResult(params=params, drive=drive, gyro_noise=noise, names=prob.names,
                          units=[fp.unit for fp in prob.spec], start=x0, estimates=np.asarray(x_best),
                          stderr=unc["se"], cov=unc["cov"], corr=unc["corr"], stderr_fisher=covs["fisher"]["se"],
                          hessian=H, gradient=np.asarray(g), nll=float(nll), nll_start=nll0,
-                         unidentifiable=unc["messages"], assumptions=_assumptions(prob, weight),
+                         unidentifiable=unc["messages"], assumptions=notes,
                          segments=list(prob.segments),
                          band=prob.band, fs=prob.fs, freq=prob.freq, periodogram=prob.I, expected=E,
                          seg_index=prob.seg_index, status=status, message=message, n_steps=int(len(history)),

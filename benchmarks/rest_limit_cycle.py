@@ -1,0 +1,126 @@
+"""Does the full model rest at its equilibrium?  Undriven runs from the exact equilibrium, and the drive-scaling test.
+
+Run:  ``python benchmarks/rest_limit_cycle.py`` from the repository root (≈ 2 min on 2 cores); writes
+``benchmarks/results/rest_limit_cycle.json`` and ``.md``.
+
+Part 1: the full model is started at its static equilibrium (``simulate``'s initial state, no tremor moment)
+at several co-activations and run for 8 s; then again from θ* + 1e-6 rad (muscles at steady state there,
+``simulate``'s ``theta0``), since an exact floating-point fixed point cannot show an instability.  For each case: the angular-rate rms in 0–0.5 s and 6–8 s, the
+dominant frequency in 6–8 s, the envelope growth rate [1/s] (slope of log of the 0.25 s rms while it is between
+1e-10 and 1e-4 rad/s), the largest taut-spindle strain and reflex output, and the rightmost characteristic
+root of the linearisation (:func:`wristjax.characteristic_roots`).  A stable equilibrium stays at rest
+(rms ≈ 1e-18); an unstable one grows to whatever level the reflex's clip and the spindle's slack mask allow.
+
+Part 2: the FES-off condition of ``benchmarks/whittle_coverage.py`` seed 0 (its true parameters and drive) is
+driven by the stochastic tremor moment at rms × ``scale``; a linear response has rate rms / scale independent of
+the scale.  This is the condition whose transfer function misses the linear model (``whittle_transfer_check``).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+from wristjax.backend import prepare_cpu_backend  # noqa: E402
+
+prepare_cpu_backend()  # before JAX starts its backend (wristjax.backend)
+
+import numpy as np  # noqa: E402
+
+import wristjax as wj  # noqa: E402
+from wristjax import linear as L  # noqa: E402
+from wristjax.data import sinusoid_protocol, synthetic_recording  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import whittle_transfer_check as tc  # noqa: E402
+
+OUT = Path(__file__).resolve().parent / "results"
+T = 8.0
+
+
+def free_run(p, e_af, e_ae, dtheta=0.0):
+    inp = wj.make_inputs(3, e_af=e_af, e_ae=e_ae)
+    lin = L.linearise(p, e_af, e_ae)
+    theta0 = None if dtheta == 0.0 else float(lin.theta) + dtheta
+    tr = wj.simulate(p, inp, duration=T, save_every=5, theta0=theta0)  # 1 kHz samples
+    t, w = np.asarray(tr.t), np.asarray(tr.omega)
+    late = t >= 6.0
+    edges = np.arange(0.0, T, 0.25)
+    env = np.array([w[(t >= a) & (t < a + 0.25)].std() for a in edges])
+    grow = (env > 1e-10) & (env < 1e-4) & (edges >= 0.25)
+    rate = float(np.polyfit(edges[grow], np.log(env[grow]), 1)[0]) if grow.sum() >= 3 else float("nan")
+    f = np.fft.rfftfreq(late.sum(), 1e-3)
+    P = np.abs(np.fft.rfft(w[late] - w[late].mean())) ** 2
+    eps = np.asarray(tr.eps_if)[late]
+    r = L.characteristic_roots(lin, n_roots=8)
+    roots = np.asarray(r["roots"])[np.asarray(r["converged"])]
+    s = roots[np.argmax(np.real(roots))] if roots.size else complex("nan")
+    return dict(rms_early=float(w[t < 0.5].std()), rms_late=float(w[late].std()),
+                theta_rms_late=float(np.asarray(tr.theta)[late].std()),
+                peak_hz=float(f[1:][np.argmax(P[1:])]) if w[late].std() > 1e-12 else float("nan"),
+                growth_per_s=rate, eps_if_max=[float(v) for v in eps.max(0)],
+                u_rf_max=[float(v) for v in np.asarray(tr.u_rf)[late].max(0)],
+                root=[float(np.real(s)), float(np.imag(s) / (2 * np.pi))])
+
+
+def main():
+    t0 = time.time()
+    p0, p_true, drive = tc.truth(1.0)
+    c0 = wj.statics.zero_torque_curve(p0, 201)
+    cases = [("rest (e = 0), defaults", p0, 0.0, 0.0),
+             ("rest, coverage seed-0 truth", p_true, 0.0, 0.0),
+             ("rest, defaults, reflex off (k_rfs = k_rfd = 0)", p0.replace(k_rfs=0.0, k_rfd=0.0), 0.0, 0.0),
+             ("rest, defaults, velocity reflex off (k_rfd = 0)", p0.replace(k_rfd=0.0), 0.0, 0.0),
+             ("rest, defaults, position reflex off (k_rfs = 0)", p0.replace(k_rfs=0.0), 0.0, 0.0)]
+    for u in (0.0, 0.05, 0.1, 0.2):
+        ef, ee = (float(v) for v in wj.statics.f0(c0, u))
+        cases.append((f"C0 u_c0 = {u}, defaults (e_af {ef:.3f}, e_ae {ee:.3f})", p0, ef, ee))
+    cases.append(("e_af = 0, e_ae = 0.1, defaults", p0, 0.0, 0.1))
+    rows = []
+    lines = ["# Does the full model rest at its equilibrium? (`benchmarks/rest_limit_cycle.py`)", "",
+             "Undriven, from the static equilibrium (or θ* + 1e-6 rad where marked), 8 s.  ω rms in rad/s; growth = envelope rate while "
+             "1e-10 < rms < 1e-4; root = rightmost characteristic root of the linearisation (real part 1/s, Hz).", "",
+             "| case | ω rms 0–0.5 s | ω rms 6–8 s | θ rms 6–8 s [rad] | peak [Hz] | growth [1/s] | root | "
+             "max ε_if (FCR, ECRL, ECRB) | max u_rf |", "|---|---|---|---|---|---|---|---|---|"]
+    cases += [(label + ", θ0 = θ* + 1e-6 rad", p, ef, ee, 1e-6) for label, p, ef, ee in cases]
+    for label, p, ef, ee, *d in cases:
+        r = free_run(p, ef, ee, *d)
+        rows.append(dict(case=label, e_af=ef, e_ae=ee, **r))
+        lines.append(f"| {label} | {r['rms_early']:.1e} | {r['rms_late']:.2e} | {r['theta_rms_late']:.1e} | "
+                     f"{r['peak_hz']:.2f} | {r['growth_per_s']:+.1f} | {r['root'][0]:+.1f} at {r['root'][1]:.1f} | "
+                     + ", ".join(f"{v:.1e}" for v in r["eps_if_max"]) + " | "
+                     + ", ".join(f"{v:.3f}" for v in r["u_rf_max"]) + " |")
+        print(lines[-1], flush=True)
+    lines += ["", "## Drive scaling at rest (coverage seed-0 truth, FES off; 32 s, first 4 s dropped, 2 realisations)",
+              "", "| drive rms scale | ω rms [rad/s] | ω rms / scale | peak [Hz] |", "|---|---|---|---|"]
+    prot = sinusoid_protocol(duration=32.0, tremor_amplitude=0.0, steps=((0.0, 0.0, 0.0),), sampling_rate=100.0)
+    scaling = []
+    for scale in (1.0, 0.25, 0.05, 0.01, 1e-3, 1e-6):
+        _, p, drv = tc.truth(scale)
+        rms, pk = [], []
+        for s in range(2):
+            rec = synthetic_recording(p, prot, jax.random.PRNGKey(100 + s), noise_std=0.0, bias=0.0, bias_walk=0.0,
+                                      tremor_drive=drv, variant="full")
+            w = np.asarray(rec.angular_rate)[400:]
+            f = np.fft.rfftfreq(w.size, 0.01)
+            P = np.abs(np.fft.rfft(w - w.mean())) ** 2
+            rms.append(float(w.std()))
+            pk.append(float(f[1:][np.argmax(P[1:])]))
+        scaling.append(dict(scale=scale, rms=rms, peak_hz=pk))
+        lines.append(f"| {scale:g} | {np.mean(rms):.3e} | {np.mean(rms) / scale:.3g} | "
+                     + " / ".join(f"{v:.2f}" for v in pk) + " |")
+        print(lines[-1], flush=True)
+    lines += ["", f"Wall time {time.time() - t0:.0f} s."]
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "rest_limit_cycle.json").write_text(json.dumps(dict(free=rows, scaling=scaling), indent=1))
+    (OUT / "rest_limit_cycle.md").write_text("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()
