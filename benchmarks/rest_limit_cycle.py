@@ -5,7 +5,8 @@ Run:  ``python benchmarks/rest_limit_cycle.py`` from the repository root (≈ 2 
 
 Part 1: the full model is started at its static equilibrium (``simulate``'s initial state, no tremor moment)
 at several co-activations and run for 8 s; then again from θ* + 1e-6 rad (muscles at steady state there,
-``simulate``'s ``theta0``), since an exact floating-point fixed point cannot show an instability.  For each case: the angular-rate rms in 0–0.5 s and 6–8 s, the
+``simulate``'s ``theta0``), since an exact floating-point fixed point cannot show an instability.  For each
+case: the angular-rate rms in 0–0.5 s and 6–8 s, the
 dominant frequency in 6–8 s, the envelope growth rate [1/s] (slope of log of the 0.25 s rms while it is between
 1e-10 and 1e-4 rad/s), the largest taut-spindle strain and reflex output, and the rightmost characteristic
 root of the linearisation (:func:`wristjax.characteristic_roots`).  A stable equilibrium stays at rest
@@ -84,8 +85,8 @@ def main():
     cases.append(("e_af = 0, e_ae = 0.1, defaults", p0, 0.0, 0.1))
     rows = []
     lines = ["# Does the full model rest at its equilibrium? (`benchmarks/rest_limit_cycle.py`)", "",
-             "Undriven, from the static equilibrium (or θ* + 1e-6 rad where marked), 8 s.  ω rms in rad/s; growth = envelope rate while "
-             "1e-10 < rms < 1e-4; root = rightmost characteristic root of the linearisation (real part 1/s, Hz).", "",
+             "Undriven, from the static equilibrium (or θ* + 1e-6 rad where marked), 8 s.  ω rms in rad/s; "
+             "growth = envelope rate while 1e-10 < rms < 1e-4; root = rightmost characteristic root of the linearisation (real part 1/s, Hz).", "",
              "| case | ω rms 0–0.5 s | ω rms 6–8 s | θ rms 6–8 s [rad] | peak [Hz] | growth [1/s] | root | "
              "max ε_if (FCR, ECRL, ECRB) | max u_rf |", "|---|---|---|---|---|---|---|---|---|"]
     cases += [(label + ", θ0 = θ* + 1e-6 rad", p, ef, ee, 1e-6) for label, p, ef, ee in cases]
