@@ -15,10 +15,19 @@ root of the linearisation (:func:`wristjax.characteristic_roots`).  A stable equ
 Part 2: the FES-off condition of ``benchmarks/whittle_coverage.py`` seed 0 (its true parameters and drive) is
 driven by the stochastic tremor moment at rms × ``scale``; a linear response has rate rms / scale independent of
 the scale.  This is the condition whose transfer function misses the linear model (``whittle_transfer_check``).
+
+Part 3: in those driven runs, ECRB's reflex (the only taut spindle): the fraction of time it is on
+(u_rf > 0), its output's mean and rms, and the mean posture, against what the statistical linearisation
+assumes (``statistical_reflex``: the static equilibrium, z*, σ_z and the gain Φ(z*/σ_z)).
+
+Part 4: can any reflex gain explain the measured transfer misfit?  ECRB's gain set to w × its taut one
+(w in [0, 1]) in the seed-0 linearisation at rest: |H_w / H| at 3 / 4.5 / 5 / 8 / 12 Hz (H the likelihood's,
+weight Φ = 0.72) and the rightmost root, against the simulated |H_e / H| = 1.58 / 0.81 / 0.81 at 3 / 4.5 / 5 Hz.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import time
@@ -36,6 +45,8 @@ import numpy as np  # noqa: E402
 
 import wristjax as wj  # noqa: E402
 from wristjax import linear as L  # noqa: E402
+from wristjax.inference.whittle import EQ_OPTIONS, rate_response  # noqa: E402
+from wristjax.tremor.stochastic import drive_psd  # noqa: E402
 from wristjax.data import sinusoid_protocol, synthetic_recording  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -86,7 +97,8 @@ def main():
     rows = []
     lines = ["# Does the full model rest at its equilibrium? (`benchmarks/rest_limit_cycle.py`)", "",
              "Undriven, from the static equilibrium (or θ* + 1e-6 rad where marked), 8 s.  ω rms in rad/s; "
-             "growth = envelope rate while 1e-10 < rms < 1e-4; root = rightmost characteristic root of the linearisation (real part 1/s, Hz).", "",
+             "growth = envelope rate while 1e-10 < rms < 1e-4; root = rightmost characteristic root of the "
+             "linearisation (real part 1/s, Hz).", "",
              "| case | ω rms 0–0.5 s | ω rms 6–8 s | θ rms 6–8 s [rad] | peak [Hz] | growth [1/s] | root | "
              "max ε_if (FCR, ECRL, ECRB) | max u_rf |", "|---|---|---|---|---|---|---|---|---|"]
     cases += [(label + ", θ0 = θ* + 1e-6 rad", p, ef, ee, 1e-6) for label, p, ef, ee in cases]
@@ -117,9 +129,54 @@ def main():
         lines.append(f"| {scale:g} | {np.mean(rms):.3e} | {np.mean(rms) / scale:.3g} | "
                      + " / ".join(f"{v:.2f}" for v in pk) + " |")
         print(lines[-1], flush=True)
+    lines += ["", "## ECRB's reflex under the drive (seed 0, FES off, 32 s from the equilibrium, first 4 s "
+              "dropped)", "",
+              "| scale | sim: time on | sim: mean / rms u_rf | sim: mean θ [rad] | equilibrium θ* | "
+              "Booton z* / σ_z / Φ(z*/σ_z) |", "|---|---|---|---|---|---|"]
+    reflex = []
+    fr = np.arange(1, 2049) * (50.0 / 2048)
+    for scale in (1.0, 0.25, 0.05):
+        _, p, drv = tc.truth(scale)
+        m_e = wj.drive_signal(jax.random.PRNGKey(100), drv, duration=32.01)
+        tr = wj.simulate(p, wj.make_inputs(3, M_e=m_e), duration=32.0, save_every=5)
+        k = np.asarray(tr.t) > 4.0
+        u = np.asarray(tr.u_rf)[k][:, 2]
+        lin = L.linearise(p, 0.0, 0.0, eq_options=EQ_OPTIONS)
+        _, info = L.statistical_reflex(lin, fr, drive_psd(drv, fr))
+        row = dict(scale=scale, time_on=float(np.mean(u > 1e-12)), u_rf_mean=float(u.mean()), u_rf_rms=float(u.std()),
+                   theta_mean=float(np.asarray(tr.theta)[k].mean()), theta_eq=float(lin.theta),
+                   z_star=float(np.asarray(lin.z_rf)[2]), sigma_z=float(np.asarray(info["sigma_z"])[2]),
+                   weight=float(np.asarray(info["weight"])[2]))
+        reflex.append(row)
+        lines.append(f"| {scale:g} | {row['time_on']:.3f} | {row['u_rf_mean']:.4f} / {row['u_rf_rms']:.4f} | "
+                     f"{row['theta_mean']:+.4f} | {row['theta_eq']:+.4f} | {row['z_star']:.4f} / "
+                     f"{row['sigma_z']:.4f} / "
+                     f"{row['weight']:.3f} |")
+        print(lines[-1], flush=True)
+    lines += ["", "## ECRB's reflex gain scanned in the linearisation at rest (seed 0; simulated |H_e/H|: "
+              "1.58 / 0.81 / 0.81 at 3 / 4.5 / 5 Hz)", "",
+              "| gain w | abs(H_w / H) at 3 / 4.5 / 5 / 8 / 12 Hz | phase at 3 Hz [deg] | "
+              "rightmost root [1/s] |", "|---|---|---|---|"]
+    _, p, drv = tc.truth(1.0)
+    fq = np.array([3.0, 4.5, 5.0, 8.0, 12.0])
+    lin = L.linearise(p, 0.0, 0.0, eq_options=EQ_OPTIONS)
+    H0 = np.asarray(rate_response(p, drv, 0.0, 0.0, fq)[0])
+    scan = []
+    for w in (0.0, 0.2, 0.35, 0.5, 0.6, 0.72, 0.85, 1.0):
+        G = np.zeros_like(np.asarray(lin.G_lin))
+        G[2] = w * np.asarray(lin.G_lin)[2]
+        lw = dataclasses.replace(lin, G=G)
+        H = np.asarray(L.frequency_response(lw, fq)["omega"])
+        a = float(L.characteristic_roots(lw, n_roots=8)["abscissa"])
+        scan.append(dict(w=w, ratio=np.abs(H / H0).tolist(), phase_3hz_deg=float(np.degrees(np.angle(H[0] / H0[0]))),
+                         abscissa=a))
+        lines.append(f"| {w:.2f} | " + " / ".join(f"{v:.2f}" for v in np.abs(H / H0)) +
+                     f" | {np.degrees(np.angle(H[0] / H0[0])):+.0f} | {a:+.1f} |")
+        print(lines[-1], flush=True)
     lines += ["", f"Wall time {time.time() - t0:.0f} s."]
     OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "rest_limit_cycle.json").write_text(json.dumps(dict(free=rows, scaling=scaling), indent=1))
+    out = dict(free=rows, scaling=scaling, reflex=reflex, gain_scan=scan)
+    (OUT / "rest_limit_cycle.json").write_text(json.dumps(out, indent=1))
     (OUT / "rest_limit_cycle.md").write_text("\n".join(lines) + "\n")
 
 
