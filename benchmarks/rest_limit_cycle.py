@@ -23,6 +23,10 @@ assumes (``statistical_reflex``: the static equilibrium, z*, σ_z and the gain �
 Part 4: can any reflex gain explain the measured transfer misfit?  ECRB's gain set to w × its taut one
 (w in [0, 1]) in the seed-0 linearisation at rest: |H_w / H| at 3 / 4.5 / 5 / 8 / 12 Hz (H the likelihood's,
 weight Φ = 0.72) and the rightmost root, against the simulated |H_e / H| = 1.58 / 0.81 / 0.81 at 3 / 4.5 / 5 Hz.
+
+Part 5: or the operating point?  The linearisation moved to part 3's simulated mean posture by a constant
+extra moment (through the gravity term: ``pronation`` set so that m g d cos(pronation) is that moment, bisected
+until θ* is the simulated mean; the stiffness it adds, m g d cos(pronation) sin θ*, is about 1e-3 N·m/rad): |H_shift / H|.
 """
 
 from __future__ import annotations
@@ -173,9 +177,40 @@ def main():
         lines.append(f"| {w:.2f} | " + " / ".join(f"{v:.2f}" for v in np.abs(H / H0)) +
                      f" | {np.degrees(np.angle(H[0] / H0[0])):+.0f} | {a:+.1f} |")
         print(lines[-1], flush=True)
+    lines += ["", "## The linearisation about the simulated mean posture (part 5)", "",
+              "| scale | extra moment [N·m] | θ* [rad] | ECRB weight | abs(H_shift / H) at 3 / 4.5 / 5 / 8 Hz | "
+              "phase at 3 Hz [deg] |", "|---|---|---|---|---|---|"]
+    shift = []
+    for row in reflex[:2]:
+        _, p, drv = tc.truth(row["scale"])
+        H0 = np.asarray(rate_response(p, drv, 0.0, 0.0, fq[:4])[0])
+        mgd = float(p.joint.m_h * p.joint.g * p.joint.d_h)
+
+        def moved(c, p=p, mgd=mgd):
+            pp = p.replace(pronation=float(np.arccos(np.clip(c / mgd, -1.0, 1.0))))
+            return float(L.linearise(pp, 0.0, 0.0, eq_options=EQ_OPTIONS).theta), pp
+
+        lo, hi = -0.2 * mgd, 0.2 * mgd
+        t_lo = moved(lo)[0]
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            if (moved(mid)[0] - row["theta_mean"]) * (t_lo - row["theta_mean"]) > 0:
+                lo, t_lo = mid, moved(mid)[0]
+            else:
+                hi = mid
+        c = 0.5 * (lo + hi)
+        th, pp = moved(c)
+        H, _, wt = rate_response(pp, drv, 0.0, 0.0, fq[:4])
+        ratio = np.abs(np.asarray(H) / H0)
+        ph = float(np.degrees(np.angle(np.asarray(H)[0] / H0[0])))
+        shift.append(dict(scale=row["scale"], moment=c, theta=th, weight=float(np.asarray(wt)[2]), ratio=ratio.tolist(),
+                          phase_3hz_deg=ph))
+        lines.append(f"| {row['scale']:g} | {c:+.4f} | {th:+.4f} | {float(np.asarray(wt)[2]):.3f} | "
+                     + " / ".join(f"{v:.2f}" for v in ratio) + f" | {ph:+.0f} |")
+        print(lines[-1], flush=True)
     lines += ["", f"Wall time {time.time() - t0:.0f} s."]
     OUT.mkdir(parents=True, exist_ok=True)
-    out = dict(free=rows, scaling=scaling, reflex=reflex, gain_scan=scan)
+    out = dict(free=rows, scaling=scaling, reflex=reflex, gain_scan=scan, mean_posture=shift)
     (OUT / "rest_limit_cycle.json").write_text(json.dumps(out, indent=1))
     (OUT / "rest_limit_cycle.md").write_text("\n".join(lines) + "\n")
 
