@@ -26,7 +26,8 @@ weight Φ = 0.72) and the rightmost root, against the simulated |H_e / H| = 1.58
 
 Part 5: or the operating point?  The linearisation moved to part 3's simulated mean posture by a constant
 extra moment (through the gravity term: ``pronation`` set so that m g d cos(pronation) is that moment, bisected
-until θ* is the simulated mean; the stiffness it adds, m g d cos(pronation) sin θ*, is about 1e-3 N·m/rad): |H_shift / H|.
+until θ* is the simulated mean; the stiffness it adds, m g d cos(pronation) sin θ*, is about 1e-3 N·m/rad):
+|H_shift / H|.
 """
 
 from __future__ import annotations
