@@ -4,7 +4,11 @@ At a few co-activations the full model is released from θ* + δ (muscles at ste
 perturbed angle, :func:`wristjax.simulate` with ``theta0``) and the growth or decay rate of the
 angular-rate oscillation (least-squares slope of log |ω| at its successive peaks, over a window
 where the motion is still small) and its frequency (:func:`wristjax.dominant_frequency`) are
-compared with the least-damped oscillatory root of :func:`wristjax.characteristic_roots`.
+compared with the least-damped oscillatory root of :func:`wristjax.characteristic_roots`.  Each run lasts
+8 s, and the rms of ω over its last 2 s is reported beside the early rate: an unstable equilibrium whose
+growth saturates (the reflex clip) ends on a limit cycle that the early window may not show (session 8:
+the (0, 0.1) case decays over 0.02–0.25 s from θ* + 1e-9 rad, then grows into a 17 Hz cycle;
+``benchmarks/rest_limit_cycle.py``).
 
     python -m benchmarks.impedance_stability
 
@@ -53,7 +57,8 @@ def envelope_rate(t, x, window):
 
 def main():
     rows, lines = [], ["# Characteristic roots vs simulated free responses (full model)", "",
-                       "| case | root [1/s] | root f [Hz] | sim rate [1/s] | sim f [Hz] |", "|---|---|---|---|---|"]
+                       "| case | root [1/s] | root f [Hz] | sim rate [1/s] | sim f [Hz] | ω rms 6–8 s [rad/s] |",
+                       "|---|---|---|---|---|---|"]
     for label, ov, ef, ee, win, dth in CASES:
         p = wj.default_params()
         if ov:
@@ -65,14 +70,15 @@ def main():
         s = osc[np.argmax(np.real(osc))]
         th = float(lin.theta)
         inp = wj.make_inputs(3, e_af=ef, e_ae=ee)
-        tr = wj.simulate(p, inp, duration=0.6, theta0=th + dth)
+        tr = wj.simulate(p, inp, duration=8.0, theta0=th + dth)
         t, om = np.asarray(tr.t), np.asarray(tr.omega)
+        late = float(om[t >= 6.0].std())
         rate = envelope_rate(t, om, win)
         fd = float(wj.dominant_frequency(tr.omega, tr.t, t_start=win[0]))
         rows.append(dict(case=label, root=[float(np.real(s)), float(np.imag(s))], sim_rate=rate, sim_frequency=fd,
-                         theta=th, status=int(lin.status)))
+                         theta=th, status=int(lin.status), rms_late=late))
         lines.append(f"| {label} | {np.real(s):+.2f} {np.imag(s):+.1f}j | {np.imag(s) / (2 * np.pi):.2f} | "
-                     f"{rate:+.2f} | {fd:.2f} |")
+                     f"{rate:+.2f} | {fd:.2f} | {late:.2e} |")
         print(lines[-1], flush=True)
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "impedance_stability.json").write_text(json.dumps(rows, indent=1))
