@@ -125,7 +125,7 @@ def test_stability_of_the_reference_and_the_prescribed_point(pres):
         ev, V = np.linalg.eig(np.asarray(lin.A0)[i])
         moves = np.abs(V[:2, :]).max(axis=0) > 1e-9  # θ, ω are the first two states
         top = ev[moves][np.argmax(ev[moves].real)]
-        assert st["stable"] and st["abscissa_per_s"] == pytest.approx(top.real, rel=1e-8, abs=1e-10)
+        assert st["checked"] and st["stable"] and st["abscissa_per_s"] == pytest.approx(top.real, rel=1e-8, abs=1e-10)
     assert not any("unstable" in w for w in pres.warnings)
     assert pres.to_dict()["stability"] == pres.stability
 

@@ -20,6 +20,7 @@ from wristjax.inference.uncertainty import IdentifiabilityWarning, uncertainty, 
 from wristjax.inference.whittle import (autocovariance_from_psd, deviance_residuals, expected_periodogram,
                                         expected_welch, periodogram, whittle_nll)
 from wristjax.inference.whittle_fit import make_whittle_problem
+from wristjax.physics.joint import gravity_moment, passive_moment
 
 FS = 100.0
 REAL = Path(__file__).resolve().parents[1] / "data" / "paradigma_ppp_watch" / "gyroscope_0_365s.csv"
@@ -127,11 +128,11 @@ def test_single_seed_recovery_on_the_passive_joint(passive_case):
     jp = res.params.joint
     th = float(wj.linear.linearise(res.params, 0.0, 0.0, variant="no_muscle").theta)
     h = 1e-6
-    k = float((wj.linear.passive_moment(th + h, 0.0, jp) - wj.linear.gravity_moment(th + h, jp)
-               - wj.linear.passive_moment(th - h, 0.0, jp) + wj.linear.gravity_moment(th - h, jp)) / (2 * h))
+    k = float((passive_moment(th + h, 0.0, jp) - gravity_moment(th + h, jp)
+               - passive_moment(th - h, 0.0, jp) + gravity_moment(th - h, jp)) / (2 * h))
     s_ref = np.roots([float(jp.J), float(jp.b_p), k])
     top = s_ref[np.argmax(s_ref.real)]
-    assert st["stable"] and st["abscissa_per_s"] == pytest.approx(top.real, rel=1e-6)
+    assert st["checked"] and st["stable"] and st["abscissa_per_s"] == pytest.approx(top.real, rel=1e-6)
     assert st["frequency_hz"] == pytest.approx(abs(top.imag) / (2 * np.pi), rel=1e-6)
     by = res.extra["stderr_by_method"]
     assert set(by) == {"sandwich", "block_sandwich", "fisher", "hessian"}
@@ -282,7 +283,7 @@ def test_condition_stability_of_the_full_model_matches_simulation():
     ea, ee = (float(v) for v in wj.statics.f0(wj.statics.zero_torque_curve(p, 101), 0.5))
     st = condition_stability(p, wj.TremorDrive(5.0, 0.5, 0.01), jnp.array([0.0, ea]), jnp.array([0.0, ee]))
     stable = np.asarray(st["stable"])
-    assert not stable[0] and stable[1]
+    assert np.all(np.asarray(st["checked"])) and not stable[0] and stable[1]
     assert float(st["abscissa"][0]) > 10.0 and 10.0 < float(st["frequency_hz"][0]) < 20.0
     for (e_af, e_ae), grows in (((0.0, 0.0), True), ((ea, ee), False)):
         th = float(wj.linear.linearise(p, e_af, e_ae).theta)

@@ -89,7 +89,7 @@ class Prescription:
             unreachable pulse amplitude, failed linearisations); assumptions: list of strings.
         n_samples: parameter draws used (0 without covariance).
         stability: ``[reference, prescribed]``: the unstimulated wrist's and the prescribed co-activation's
-            ``{e_af, e_ae, abscissa_per_s, frequency_hz, stable}``
+            ``{e_af, e_ae, abscissa_per_s, frequency_hz, checked, stable}``
             (:func:`wristjax.inference.whittle.stability_check`: the rightmost root of the linear response the
             prediction uses; an unstable one describes no stationary response and is warned about).
     """
@@ -517,7 +517,10 @@ def prescribe(params: Params, drive: TremorDrive, *, covariance=None, target_red
     stab = stability_check(params, drive, [[0.0, 0.0], [ef, ee]], variant=variant)
     for st, what in zip(stab, ("the unstimulated wrist (the reference of the reduction)",
                                "the prescribed co-activation"), strict=True):
-        if not st["stable"]:
+        if not st["checked"]:
+            warn.append(f"{what}: the stability of its linear response could not be checked (roots or equilibrium "
+                        "not converged); check the reduction by simulation (simulated_reduction)")
+        elif not st["stable"]:
             warn.append(f"{what}: the linear response is unstable (root {st['abscissa_per_s']:+.1f} /s at "
                         f"{st['frequency_hz']:.1f} Hz): the nonlinear model leaves that equilibrium for a reflex "
                         "limit cycle and the linear prediction there describes no stationary response; check the "

@@ -157,16 +157,18 @@ def condition_stability(params, drive: TremorDrive, e_af, e_ae, *, variant: str 
 
     Returns:
         dict: ``abscissa`` ``B`` [1/s] (largest real part of a converged root; > 0 unstable),
-        ``frequency_hz`` ``B`` (Im s / 2π of that root), ``stable`` ``B`` (bool), ``reflex_weight``
-        ``B + (M,)``.
+        ``frequency_hz`` ``B`` (Im s / 2π of that root), ``checked`` ``B`` (the equilibrium is ok and at
+        least one root converged), ``stable`` ``B`` (checked and abscissa < 0: a failed check is never
+        reported stable), ``reflex_weight`` ``B + (M,)``.
     """
     _, lin, weight = rate_response(params, drive, e_af, e_ae, jnp.zeros((1,)), variant=variant, u_h=u_h)
     r = characteristic_roots(lin, n_roots=n_roots)
     roots = r["roots"]
     k = jnp.argmax(jnp.where(r["converged"], jnp.real(roots), -jnp.inf), axis=-1)
     top = jnp.take_along_axis(roots, k[..., None], axis=-1)[..., 0]
-    return dict(abscissa=r["abscissa"], frequency_hz=jnp.abs(jnp.imag(top)) / (2 * jnp.pi),
-                stable=r["abscissa"] < 0, reflex_weight=weight)
+    checked = lin.ok & jnp.any(r["converged"], axis=-1)
+    return dict(abscissa=r["abscissa"], frequency_hz=jnp.abs(jnp.imag(top)) / (2 * jnp.pi), checked=checked,
+                stable=checked & (r["abscissa"] < 0), reflex_weight=weight)
 
 
 _stability = jax.jit(condition_stability, static_argnames=("variant", "n_roots"))
@@ -174,13 +176,15 @@ _stability = jax.jit(condition_stability, static_argnames=("variant", "n_roots")
 
 def stability_check(params, drive: TremorDrive, conditions, *, variant: str = "full", u_h=None) -> list:
     """:func:`condition_stability` at each co-activation of ``conditions`` (C, 2) [e_af, e_ae], as a list of
-    ``{e_af, e_ae, abscissa_per_s, frequency_hz, stable}`` (jitted: one compile per process, variant and C)."""
+    ``{e_af, e_ae, abscissa_per_s, frequency_hz, checked, stable}`` (jitted: one compile per process, variant
+    and C)."""
     C = np.asarray(conditions, float).reshape(-1, 2)
     r = _stability(params, drive, jnp.asarray(C[:, 0]), jnp.asarray(C[:, 1]), variant=variant,
                    u_h=None if u_h is None else jnp.asarray(u_h))
-    return [dict(e_af=float(c[0]), e_ae=float(c[1]), abscissa_per_s=float(a), frequency_hz=float(f), stable=bool(ok))
-            for c, a, f, ok in zip(C, np.asarray(r["abscissa"]), np.asarray(r["frequency_hz"]),
-                                   np.asarray(r["stable"]), strict=True)]
+    return [dict(e_af=float(c[0]), e_ae=float(c[1]), abscissa_per_s=float(a), frequency_hz=float(f),
+                 checked=bool(ch), stable=bool(ok))
+            for c, a, f, ch, ok in zip(C, np.asarray(r["abscissa"]), np.asarray(r["frequency_hz"]),
+                                       np.asarray(r["checked"]), np.asarray(r["stable"]), strict=True)]
 
 
 def model_rate_psd(params, drive: TremorDrive, e_af, e_ae, frequencies, *, gyro_noise=0.0, fs=None,

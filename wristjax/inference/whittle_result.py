@@ -50,7 +50,7 @@ class WhittleResult:
             :func:`covariances`); ``n_blocks``, ``block_hz`` (of the block sandwich); with the Hessian
             ``hessian_asymmetry`` max|H - Hᵀ| / max|H| (symmetrised; a large value means the likelihood is not
             twice differentiable there, e.g. an equilibrium on a kink); ``stability`` (per condition
-            ``{e_af, e_ae, abscissa_per_s, frequency_hz, stable}``, :func:`stability_check`; absent with
+            ``{e_af, e_ae, abscissa_per_s, frequency_hz, checked, stable}``, :func:`stability_check`; absent with
             ``check_stability=False``); ``unpack`` (used by :meth:`params_at`).
     """
 
@@ -239,8 +239,9 @@ def unstable_message(stab: list) -> str | None:
     bad = [s for s in stab if not s["stable"]]
     if not bad:
         return None
-    where = "; ".join(f"e_af={s['e_af']:.4g}, e_ae={s['e_ae']:.4g}: root {s['abscissa_per_s']:+.1f} /s at "
-                      f"{s['frequency_hz']:.1f} Hz" for s in bad)
+    where = "; ".join(f"e_af={s['e_af']:.4g}, e_ae={s['e_ae']:.4g}: " + (
+        f"root {s['abscissa_per_s']:+.1f} /s at {s['frequency_hz']:.1f} Hz" if s.get("checked", True)
+        else "the roots or the equilibrium did not converge, so stability is unknown") for s in bad)
     return (f"the linearised response is UNSTABLE at {len(bad)} condition(s) ({where}): the Whittle likelihood "
             "there uses |H(f)| of a system with no stationary response, while the nonlinear model leaves that "
             "equilibrium for a small reflex limit cycle (with the defaults at rest: 16 Hz, rate rms ~5e-3 rad/s, "
