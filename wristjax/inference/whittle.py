@@ -57,7 +57,7 @@ from ..linear import characteristic_roots, frequency_response, linearise, statis
 from ..tremor.stochastic import TremorDrive, drive_psd
 
 __all__ = ["WHITTLE_BAND", "EQ_OPTIONS", "REFLEX_GRID", "WhittleSegment", "periodogram", "rate_response",
-           "condition_stability", "stability_check",
+           "condition_stability", "stability_check", "STABILITY_TOL",
            "model_rate_psd", "autocovariance_from_psd", "expected_periodogram", "expected_welch", "deviance_residuals",
            "deviance_slope", "whittle_nll", "periodogram_covariance", "score_blocks"]
 
@@ -139,6 +139,11 @@ def rate_response(params, drive: TremorDrive, e_af, e_ae, frequencies, *, varian
     return frequency_response(lin, frequencies)["omega"], lin, weight
 
 
+#: abscissa [1/s] below which a condition counts as stable: an e-folding time of 100 s, longer than any
+#: recording segment (a near-neutral slow mode, e.g. -7e-5 /s at some co-activations, must not flip the verdict)
+STABILITY_TOL = 1e-2
+
+
 def condition_stability(params, drive: TremorDrive, e_af, e_ae, *, variant: str = "full", u_h=None,
                         n_roots: int = 8):
     """Is the linear response the Whittle likelihood uses a stable one?  Rightmost root at each condition.
@@ -158,8 +163,8 @@ def condition_stability(params, drive: TremorDrive, e_af, e_ae, *, variant: str 
     Returns:
         dict: ``abscissa`` ``B`` [1/s] (largest real part of a converged root; > 0 unstable),
         ``frequency_hz`` ``B`` (Im s / 2π of that root), ``checked`` ``B`` (the equilibrium is ok and at
-        least one root converged), ``stable`` ``B`` (checked and abscissa < 0: a failed check is never
-        reported stable), ``reflex_weight`` ``B + (M,)``.
+        least one root converged), ``stable`` ``B`` (checked and abscissa < :data:`STABILITY_TOL`: a failed
+        check is never reported stable), ``reflex_weight`` ``B + (M,)``.
     """
     _, lin, weight = rate_response(params, drive, e_af, e_ae, jnp.zeros((1,)), variant=variant, u_h=u_h)
     r = characteristic_roots(lin, n_roots=n_roots)
@@ -168,7 +173,7 @@ def condition_stability(params, drive: TremorDrive, e_af, e_ae, *, variant: str 
     top = jnp.take_along_axis(roots, k[..., None], axis=-1)[..., 0]
     checked = lin.ok & jnp.any(r["converged"], axis=-1)
     return dict(abscissa=r["abscissa"], frequency_hz=jnp.abs(jnp.imag(top)) / (2 * jnp.pi), checked=checked,
-                stable=checked & (r["abscissa"] < 0), reflex_weight=weight)
+                stable=checked & (r["abscissa"] < STABILITY_TOL), reflex_weight=weight)
 
 
 _stability = jax.jit(condition_stability, static_argnames=("variant", "n_roots"))
@@ -176,15 +181,20 @@ _stability = jax.jit(condition_stability, static_argnames=("variant", "n_roots")
 
 def stability_check(params, drive: TremorDrive, conditions, *, variant: str = "full", u_h=None) -> list:
     """:func:`condition_stability` at each co-activation of ``conditions`` (C, 2) [e_af, e_ae], as a list of
-    ``{e_af, e_ae, abscissa_per_s, frequency_hz, checked, stable}`` (jitted: one compile per process, variant
-    and C)."""
+    ``{e_af, e_ae, abscissa_per_s, frequency_hz, checked, stable}``.
+
+    One jitted call per condition, each of shape (1,): a fit's handful of conditions and the prescription's
+    two points then share one compile per process and variant (≈ 25 s for the full model on the 2-core CPU),
+    where a batched call would compile again for every number of conditions."""
     C = np.asarray(conditions, float).reshape(-1, 2)
-    r = _stability(params, drive, jnp.asarray(C[:, 0]), jnp.asarray(C[:, 1]), variant=variant,
-                   u_h=None if u_h is None else jnp.asarray(u_h))
-    return [dict(e_af=float(c[0]), e_ae=float(c[1]), abscissa_per_s=float(a), frequency_hz=float(f),
-                 checked=bool(ch), stable=bool(ok))
-            for c, a, f, ch, ok in zip(C, np.asarray(r["abscissa"]), np.asarray(r["frequency_hz"]),
-                                       np.asarray(r["checked"]), np.asarray(r["stable"]), strict=True)]
+    uh = None if u_h is None else jnp.asarray(u_h)
+    out = []
+    for c in C:
+        r = {k: np.asarray(v)[0] for k, v in _stability(params, drive, jnp.asarray(c[:1]), jnp.asarray(c[1:]),
+                                                         variant=variant, u_h=uh).items() if k != "reflex_weight"}
+        out.append(dict(e_af=float(c[0]), e_ae=float(c[1]), abscissa_per_s=float(r["abscissa"]),
+                        frequency_hz=float(r["frequency_hz"]), checked=bool(r["checked"]), stable=bool(r["stable"])))
+    return out
 
 
 def model_rate_psd(params, drive: TremorDrive, e_af, e_ae, frequencies, *, gyro_noise=0.0, fs=None,
