@@ -184,7 +184,7 @@ def stability_check(params, drive: TremorDrive, conditions, *, variant: str = "f
     ``{e_af, e_ae, abscissa_per_s, frequency_hz, checked, stable}``.
 
     One jitted call per condition, each of shape (1,): a fit's handful of conditions and the prescription's
-    two points then share one compile per process and variant (≈ 25 s for the full model on the 2-core CPU),
+    two points then share one compile per process and variant (≈ 28 s for the full model on the 2-core CPU),
     where a batched call would compile again for every number of conditions."""
     C = np.asarray(conditions, float).reshape(-1, 2)
     uh = None if u_h is None else jnp.asarray(u_h)

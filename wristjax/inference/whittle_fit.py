@@ -541,7 +541,7 @@ def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None
         progress: callable(message) or False; problem: a prebuilt :class:`WhittleProblem`.
         check_stability: at the best point, the rightmost characteristic root of each condition's linear
             response (``extra["stability"]``; a ``RuntimeWarning`` and an assumption line where one is unstable:
-            the likelihood then describes no stationary response).  One compile per process (≈ 25 s for
+            the likelihood then describes no stationary response).  One compile per process (≈ 28 s for
             the full model on the 2-core CPU, a few s for the others).
 
     Returns:
