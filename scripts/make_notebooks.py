@@ -510,7 +510,12 @@ predicted spectrum peaks at 4.94 Hz as measured and has the measured 3–8 Hz po
 model predicts that a co-contraction u_c0 ≈ 0.12 on the zero-torque curve (flexor and extensor
 excitations ≈ 0.14 and 0.09, about 17 and 16 mA at 250 µs and 40 Hz) halves the tremor-band
 angular-rate rms, interval roughly 38–59 % (32 draws); the nonlinear model, simulated for 30 s under one
-realisation of the fitted drive with and without that co-activation, gives 47.9 %.  That interval comes from the fitted errors and
+realisation of the fitted drive with and without that co-activation, gives 47.9 %.  Both the fit and
+the prescription warn that the linear response of the *unstimulated* wrist is unstable (root +43.5 /s
+at 14 Hz): in this model the relaxed wrist sits on a small 16 Hz reflex limit cycle
+(`benchmarks/results/rest_limit_cycle.md`), so the 50 % is relative to a linear response the simulated
+model does not have, and the 30 s simulation is the check that counts; it agrees here because this
+patient's tremor is about 7 times the limit cycle.  That interval comes from the fitted errors and
 the *assumed* 20 % prior on F0 and k_p; the small-signal response, the default muscles and the
 single-resonance drive are the other assumptions.  A recording with at least one FES condition, fitted
 with `wristjax.fit_whittle`, is what would identify the muscles and narrow it."""),
