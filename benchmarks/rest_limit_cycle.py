@@ -28,6 +28,9 @@ Part 5: or the operating point?  The linearisation moved to part 3's simulated m
 extra moment (through the gravity term: ``pronation`` set so that m g d cos(pronation) is that moment, bisected
 until θ* is the simulated mean; the stiffness it adds, m g d cos(pronation) sin θ*, is about 1e-3 N·m/rad):
 |H_shift / H|.
+
+Part 6: the velocity reflex alone (k_rfs = 0, defaults otherwise) at rest, 30 s from θ* + δ for δ = 1e-9,
+1e-6 and 1e-4 rad: ω rms in successive 2 s windows (the equilibrium's linearisation is stable there).
 """
 
 from __future__ import annotations
@@ -209,9 +212,23 @@ def main():
         lines.append(f"| {row['scale']:g} | {c:+.4f} | {th:+.4f} | {float(np.asarray(wt)[2]):.3f} | "
                      + " / ".join(f"{v:.2f}" for v in ratio) + f" | {ph:+.0f} |")
         print(lines[-1], flush=True)
+    lines += ["", "## The velocity reflex alone at rest (k_rfs = 0; part 6)", "",
+              "| δ [rad] | ω rms in successive 2 s windows, 0–30 s [rad/s] | max ECRB u_rf after 20 s |",
+              "|---|---|---|"]
+    vel = []
+    pv = p0.replace(k_rfs=0.0)
+    th_v = float(L.linearise(pv, 0.0, 0.0).theta)
+    for d in (1e-9, 1e-6, 1e-4):
+        tr = wj.simulate(pv, wj.make_inputs(3), duration=30.0, save_every=10, theta0=th_v + d)
+        t, w = np.asarray(tr.t), np.asarray(tr.omega)
+        env = [float(w[(t >= a) & (t < a + 2)].std()) for a in range(0, 30, 2)]
+        umax = float(np.asarray(tr.u_rf)[t > 20][:, 2].max())
+        vel.append(dict(delta=d, rms_2s=env, u_rf_max_late=umax))
+        lines.append(f"| {d:g} | " + " ".join(f"{v:.1e}" for v in env) + f" | {umax:.4f} |")
+        print(lines[-1], flush=True)
     lines += ["", f"Wall time {time.time() - t0:.0f} s."]
     OUT.mkdir(parents=True, exist_ok=True)
-    out = dict(free=rows, scaling=scaling, reflex=reflex, gain_scan=scan, mean_posture=shift)
+    out = dict(free=rows, scaling=scaling, reflex=reflex, gain_scan=scan, mean_posture=shift, velocity_reflex=vel)
     (OUT / "rest_limit_cycle.json").write_text(json.dumps(out, indent=1))
     (OUT / "rest_limit_cycle.md").write_text("\n".join(lines) + "\n")
 
