@@ -1,6 +1,6 @@
 """Does the full model rest at its equilibrium?  Undriven runs from the exact equilibrium, and the drive-scaling test.
 
-Run:  ``python benchmarks/rest_limit_cycle.py`` from the repository root (≈ 2 min on 2 cores); writes
+Run:  ``python benchmarks/rest_limit_cycle.py`` from the repository root (169 s on the 2-core CPU); writes
 ``benchmarks/results/rest_limit_cycle.json`` and ``.md``.
 
 Part 1: the full model is started at its static equilibrium (``simulate``'s initial state, no tremor moment)
