@@ -144,7 +144,8 @@ def identify(params, trace: dict, episodes, args) -> dict:
     median frame peak), each episode one segment, J, k_p and the muscles held (what a trace with no FES
     condition can identify), likelihood band :data:`WHITTLE_BAND_HZ`; its covariance (``--covariance``)
     feeds the prescription's band, with the ``--prior-se`` prior on those of F0, k_p, b_p that were not
-    fitted (block-diagonal: they are not identified).  With ``--free`` on a recording: the sinusoid fit (LM) and its covariance.
+    fitted (block-diagonal: they are not identified).  With ``--free`` on a recording: the sinusoid fit (LM)
+    and its covariance.
 
     Returns dict: ``params``, ``drive``, ``covariance`` (names/estimates/cov or None), ``fit``
     ({name: {estimate, stderr, unit}}), ``assumptions`` (list of str), ``whittle`` (the

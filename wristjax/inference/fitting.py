@@ -30,7 +30,8 @@ DEFAULT_RESTARTS = {"lm": 4, "adam": 1, "lbfgs": 1}
 
 def fit(recordings, params0: Params, *, free, drive0: dict | None = None, bounds: dict | None = None,
         start: dict | None = None, variant: str = "full", dt: float = DEFAULT_DT, method: str = "adam",
-        n_steps: int | None = None, learning_rate: float = 0.02, n_restarts: int | None = None, restart_spread: float = 0.3,
+        n_steps: int | None = None, learning_rate: float = 0.02, n_restarts: int | None = None,
+        restart_spread: float = 0.3,
         key=None, sigma_rate: float = 0.02, sigma_angle: float = 0.005, grad_mode: str = "auto",
         ftol: float = 1e-10, se_tol: float = 0.01, max_step: float = 0.5, rcond: float = 1e-3,
         divergence_factor: float = 1e6, max_frequency: float = 200.0,

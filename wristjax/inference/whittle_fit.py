@@ -359,13 +359,13 @@ def _compiled(spec, C, seg_cond, seg_shapes, fs, n_grid, n_max, variant, u_h):
         S = jnp.abs(H) ** 2 * drive_psd(drv, jnp.asarray(fgrid))
         return autocovariance_from_psd(S, fs, n_max), d["gyro_noise"], jnp.all(lin.ok), weight
 
-    def periodograms(c, noise, ok, weight=None):
+    def periodograms(c, noise, ok):
         E = jnp.concatenate([expected_periodogram(c[ci], n, k, fs, noise ** 2)
                              for ci, (n, k) in zip(seg_cond, seg_shapes, strict=True)])
         return jnp.where(ok, E, jnp.nan)
 
     def expected(xv, I, p0, d0):
-        return periodograms(*autocov(xv, I, p0, d0))
+        return periodograms(*autocov(xv, I, p0, d0)[:3])
 
     def nll(xv, I, p0, d0):
         return whittle_nll(I, expected(xv, I, p0, d0))

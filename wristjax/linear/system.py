@@ -177,8 +177,8 @@ def _linearise_one(params, e_af, e_ae, u_h, k_c, variant, eq_opts):
         kJ = k_c_static / params.joint.J
         A0, A_pos, A_neg = (m.at[1, 0].add(-kJ) for m in (A0, A_pos, A_neg))
     ok = (status == 0) & (res < 1e-8) & jnp.all(jnp.isfinite(A0))
-    return LinearSystem(A0=A0, A_pos=A_pos, A_neg=A_neg, B_d=Bd, G=G, G_lin=G_lin, z_rf=z_rf, tau=tau, b=b, x=x, theta=theta, e_af=e_af,
-                        e_ae=e_ae,
+    return LinearSystem(A0=A0, A_pos=A_pos, A_neg=A_neg, B_d=Bd, G=G, G_lin=G_lin, z_rf=z_rf, tau=tau, b=b, x=x,
+                        theta=theta, e_af=e_af, e_ae=e_ae,
                         J=jnp.asarray(params.joint.J, dt), k_static=k_static, k_c_static=k_c_static,
                         rate_residual=res, status=status, ok=ok)
 
