@@ -102,11 +102,13 @@ def make_case(seed, p0, e_af, e_ae, variant=VARIANT, kind="simulate", scale=1.0)
     return rec, truth
 
 
-def whittle_case(rec, truth, p0, skip=2.0, variant=VARIANT, hessian=True):
+def whittle_case(rec, truth, p0, skip=2.0, variant=VARIANT, hessian=True, spectrum="linear", sim_options=None):
     """One Whittle fit; per free name the estimate, truth and the error in s.e. of every covariance method
-    (``z`` of the default, ``z_by_method``); ``hessian``: also the exact Hessian's (its compile is long)."""
+    (``z`` of the default, ``z_by_method``); ``hessian``: also the exact Hessian's (its compile is long);
+    ``spectrum``, ``sim_options``: as :func:`wristjax.fit_whittle`."""
     t0 = time.time()
-    prob = make_whittle_problem(rec, p0, free=FREE, variant=variant, skip=skip)  # compiled once per structure
+    prob = make_whittle_problem(rec, p0, free=FREE, variant=variant, skip=skip, spectrum=spectrum,
+                                sim_options=sim_options)  # compiled once per structure
     res = wj.fit_whittle(rec, p0, problem=prob, progress=False, hessian=hessian)
     row = dict(status=res.status, n_steps=res.n_steps, wall_s=time.time() - t0, first_step_s=res.first_step_time,
                nll=res.nll, covariance=res.extra["covariance_method"], n_blocks=res.extra["n_blocks"])

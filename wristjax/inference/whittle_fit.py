@@ -42,6 +42,7 @@ from .problem import FreeParam, FreeSpace, apply_free, natural, parse_free
 from .whittle_result import BLOCK_HZ, COVARIANCE_METHODS, WhittleResult, build_result
 from .whittle import (WHITTLE_BAND, WhittleSegment, rate_response, autocovariance_from_psd, deviance_slope,
                       expected_periodogram, periodogram, whittle_nll)
+from .whittle_sim import SPECTRA, _n_buffer, check_sim_options, simulated_autocovariance, simulated_rates
 
 __all__ = ["WHITTLE_FIELDS", "SCALE_SYMMETRY", "WhittleProblem", "WhittleResult", "make_whittle_problem",
            "fit_whittle", "recording_segments", "episode_segments", "dominant_episodes", "check_scale_symmetry",
@@ -275,6 +276,8 @@ class WhittleProblem(FreeSpace):
     seg_index: np.ndarray
     seg_n: list
     compiled: dict = field(default_factory=dict, repr=False)
+    spectrum: str = "linear"
+    sim_options: dict | None = None
 
     @property
     def names(self) -> list:
@@ -342,22 +345,42 @@ class WhittleProblem(FreeSpace):
 _COMPILED: dict = {}
 
 
-def _compiled(spec, C, seg_cond, seg_shapes, fs, n_grid, n_max, variant, u_h):
+def _compiled(spec, C, seg_cond, seg_shapes, fs, n_grid, n_max, variant, u_h, spectrum="linear", sim=None,
+              n_buffer=None):
     """The jitted functions of one problem structure (cached by :data:`_COMPILED`)."""
     key = (tuple((fp.name, fp.kind, fp.field, fp.index, fp.transform, fp.lo, fp.hi) for fp in spec),
            tuple(map(tuple, C)), tuple(seg_cond), tuple((n, tuple(k)) for n, k in seg_shapes), fs, n_grid,
-           variant, None if u_h is None else tuple(np.ravel(u_h)))
+           variant, None if u_h is None else tuple(np.ravel(u_h)), spectrum,
+           None if sim is None else tuple(sorted(sim.items())), n_buffer)
     if key in _COMPILED:
         return _COMPILED[key]
     fgrid = np.linspace(0.0, fs / 2, n_grid + 1)
 
-    def autocov(xv, I, p0, d0):
-        """(autocovariance (C, n_max) of each condition's rate without noise, gyro noise, all ok)."""
-        p, d = apply_free(xv, spec, p0, d0)
-        drv = TremorDrive(d["drive_f0"], d["drive_half_width"], d["drive_rms"])
+    def autocov_linear(p, drv):
         H, lin, weight = rate_response(p, drv, C[:, 0], C[:, 1], jnp.asarray(fgrid), variant=variant, u_h=u_h)
         S = jnp.abs(H) ** 2 * drive_psd(drv, jnp.asarray(fgrid))
-        return autocovariance_from_psd(S, fs, n_max), d["gyro_noise"], jnp.all(lin.ok), weight
+        return autocovariance_from_psd(S, fs, n_max), jnp.all(lin.ok), weight
+
+    def autocov_simulated(p, drv):
+        """Per condition: :func:`~.whittle_sim.simulated_rates` of R common-random-number keys (n_max samples
+        after the burn-in), pooled into :func:`~.whittle_sim.simulated_autocovariance`."""
+        R = sim["n_realisations"]
+        keys = jax.random.split(jax.random.PRNGKey(sim["seed"]), len(C) * R).reshape((len(C), R) + (-1,))
+        cs, ok = [], jnp.asarray(True)
+        for ci, (a, b) in enumerate(C):
+            w = simulated_rates(p, drv, float(a), float(b), keys[ci], n=n_max, fs=fs, dt=sim["dt"],
+                                burn=sim["burn"], variant=variant, u_h=u_h, n_buffer=n_buffer)
+            ok = ok & jnp.all(jnp.isfinite(w))
+            cs.append(simulated_autocovariance(jnp.where(jnp.isfinite(w), w, 0.0), n_max))
+        weight = jnp.full((len(C), p.n_muscles), jnp.nan)  # no linearised reflex gain: the model is simulated
+        return jnp.stack(cs), ok, weight
+
+    def autocov(xv, I, p0, d0):
+        """(autocovariance (C, n_max) of each condition's rate without noise, gyro noise, all ok, reflex weight)."""
+        p, d = apply_free(xv, spec, p0, d0)
+        drv = TremorDrive(d["drive_f0"], d["drive_half_width"], d["drive_rms"])
+        c, ok, weight = autocov_simulated(p, drv) if spectrum == "simulated" else autocov_linear(p, drv)
+        return c, d["gyro_noise"], ok, weight
 
     def periodograms(c, noise, ok):
         E = jnp.concatenate([expected_periodogram(c[ci], n, k, fs, noise ** 2)
@@ -436,7 +459,8 @@ def _drive_start(t, x, fs, segdata, band, peak_band):
 
 def make_whittle_problem(data, params0: Params | None = None, *, segments=None, free=None, start=None, bounds=None,
                          band=WHITTLE_BAND, skip: float = SKIP_S, variant: str = "full", u_h=None,
-                         n_grid: int = 4096, peak_band=(3.0, 8.0)) -> WhittleProblem:
+                         n_grid: int = 4096, peak_band=(3.0, 8.0), spectrum: str = "linear",
+                         sim_options: dict | None = None) -> WhittleProblem:
     """Build the Whittle fit problem (arguments as for :func:`fit_whittle`)."""
     t, x, fs, src = _trace(data)
     params0 = default_params() if params0 is None else params0
@@ -446,6 +470,10 @@ def make_whittle_problem(data, params0: Params | None = None, *, segments=None, 
         raise ValueError(f"variant must be 'full', 'simplified' or 'no_muscle', got {variant!r}")
     if not (isinstance(n_grid, int) and n_grid >= 256):
         raise ValueError(f"n_grid must be an int >= 256, got {n_grid!r}")
+    if spectrum not in SPECTRA:
+        raise ValueError(f"spectrum must be one of {SPECTRA}, got {spectrum!r}")
+    if sim_options is not None and spectrum != "simulated":
+        raise ValueError("sim_options is used only with spectrum='simulated'")
     if segments is None:
         if not isinstance(src, Recording):
             raise ValueError("segments: give the segments (e.g. episode_segments(...)) for a trace that is not a "
@@ -465,33 +493,43 @@ def make_whittle_problem(data, params0: Params | None = None, *, segments=None, 
     drive0 = {k: float(v) for k, v in dstart.items()}
     drive0.update({k: float(v) for k, v in (start or {}).items() if k in WHITTLE_FIELDS})
     shapes = [(d[0], d[1]) for d in segdata]
-    fns = _compiled(spec, C, seg_cond, shapes, fs, n_grid, max(d[0] for d in segdata), variant, u_h)
+    sim = check_sim_options(sim_options, fs) if spectrum == "simulated" else None
+    nbuf = _n_buffer(params0, sim["dt"]) if sim else None
+    fns = _compiled(spec, C, seg_cond, shapes, fs, n_grid, max(d[0] for d in segdata), variant, u_h, spectrum, sim,
+                    nbuf)
     prob = WhittleProblem(spec=spec, params0=params0, drive0=drive0, segments=segments, conditions=C,
                           seg_condition=seg_cond, fs=fs, band=tuple(float(b) for b in band), n_grid=n_grid,
                           variant=variant, u_h=u_h, I=np.concatenate([d[3] for d in segdata]),
                           freq=np.concatenate([d[2] for d in segdata]),
                           seg_index=np.concatenate([np.full(d[1].size, i) for i, d in enumerate(segdata)]),
-                          seg_n=[d[0] for d in segdata], compiled=fns)
+                          seg_n=[d[0] for d in segdata], compiled=fns, spectrum=spectrum, sim_options=sim)
     if "drive_rms" in prob.names and "drive_rms" not in (start or {}):
         _start_rms(prob)
     return prob
 
 
 def _start_rms(prob: WhittleProblem):
-    """drive_rms start by matching the in-band power above the noise (Ī scales with rms²)."""
+    """drive_rms start by matching the in-band power above the noise.  The linear spectrum scales with rms²
+    exactly (one evaluation at rms = 1 N·m); the simulated one does not (1 N·m would drive the nonlinear
+    wrist to its range of motion), so it is matched from the default start by 3 fixed-point iterations of
+    rms <- rms · √(measured / model)."""
     i = prob.names.index("drive_rms")
-    x0 = np.array([fp.start for fp in prob.spec])
-    x1 = x0.copy()
-    x1[i] = 1.0
-    E1 = np.asarray(prob.expected(x1))
-    sg = x0[prob.names.index("gyro_noise")] if "gyro_noise" in prob.names else prob.drive0["gyro_noise"]
+    x = np.array([fp.start for fp in prob.spec])
+    sg = x[prob.names.index("gyro_noise")] if "gyro_noise" in prob.names else prob.drive0["gyro_noise"]
     noise = 2.0 * sg**2 / prob.fs
     sig = np.sum(np.maximum(prob.I - noise, 0.0))
-    den = np.sum(E1 - noise)
-    if np.isfinite(den) and den > 0 and sig > 0:
+    if prob.spectrum != "simulated":
+        x[i] = 1.0
+    r = None
+    for _ in range(1 if prob.spectrum != "simulated" else 3):
+        den = np.sum(np.asarray(prob.expected(x)) - noise)
+        if not (np.isfinite(den) and den > 0 and sig > 0):
+            break
+        r = x[i] * float(np.sqrt(sig / den))
+        x[i] = r
+    if r is not None:
         fp = prob.spec[i]
-        prob.spec[i] = FreeParam(fp.name, fp.kind, fp.field, fp.index, fp.transform, fp.lo, fp.hi,
-                                 float(np.sqrt(sig / den)), fp.unit)
+        prob.spec[i] = FreeParam(fp.name, fp.kind, fp.field, fp.index, fp.transform, fp.lo, fp.hi, r, fp.unit)
 
 
 # --------------------------------------------------------------------------------------
@@ -502,7 +540,8 @@ def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None
                 peak_band=(3.0, 8.0), n_steps: int = 60, max_step: float = 0.5, se_tol: float = 0.01,
                 ftol: float = 1e-10,
                 rcond: float = 1e-6, covariance: str = "sandwich", hessian: bool = False, block_hz: float = BLOCK_HZ,
-                progress=None, problem: WhittleProblem | None = None, check_stability: bool = True):
+                progress=None, problem: WhittleProblem | None = None, check_stability: bool = True,
+                spectrum: str = "linear", sim_options: dict | None = None):
     """Fit model parameters and an unknown stochastic tremor drive by the Whittle likelihood.
 
     (Over 80 lines only because this docstring documents every argument; the body is short.)
@@ -542,7 +581,14 @@ def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None
         check_stability: at the best point, the rightmost characteristic root of each condition's linear
             response (``extra["stability"]``; a ``RuntimeWarning`` and an assumption line where one is unstable:
             the likelihood then describes no stationary response).  One compile per process (≈ 28 s for
-            the full model on the 2-core CPU, a few s for the others).
+            the full model on the 2-core CPU, a few s for the others).  Only with ``spectrum="linear"``.
+        spectrum: the model spectrum (:data:`~wristjax.inference.whittle_sim.SPECTRA`): "linear" (default: the
+            linearisation at each condition's equilibrium) or "simulated" (the nonlinear model's own rate,
+            R common-random-number realisations per condition: :mod:`wristjax.inference.whittle_sim`; needed
+            where the response is not linear, e.g. the full model at rest; R·(burn + segment) simulated
+            seconds per condition and step, times the free parameters, and every covariance × (1 + 1/ρ)).
+        sim_options: for "simulated": ``n_realisations`` (32), ``dt`` [s] (1e-3), ``burn`` [s] (2.0),
+            ``seed`` (0) (:data:`~wristjax.inference.whittle_sim.SIM_DEFAULTS`).
 
     Returns:
         :class:`~wristjax.inference.whittle_result.WhittleResult` (the best point seen, also when the fit
@@ -562,7 +608,8 @@ def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None
     log = reporter(progress)
     prob = problem or make_whittle_problem(data, params0, segments=segments, free=free, start=start,
                                            bounds=bounds, band=band, skip=skip, variant=variant, u_h=u_h,
-                                           n_grid=n_grid, peak_band=peak_band)
+                                           n_grid=n_grid, peak_band=peak_band, spectrum=spectrum,
+                                           sim_options=sim_options)
     capped = tuple(fp.transform != "identity" for fp in prob.spec)
     opts = lm.LMOptions(n_data=int(prob.I.size), max_step=float(max_step), capped=capped, se_tol=float(se_tol),
                         ftol=float(ftol))

@@ -14,6 +14,7 @@ from ..tremor.stochastic import TremorDrive
 from .uncertainty import IdentifiabilityWarning, hessian_uncertainty
 from .result import parameter_table
 from ..signal import frame_spectra, spectral_peak
+from .whittle_sim import inflation
 from .whittle import (autocovariance_from_psd, expected_welch, model_rate_psd, periodogram_covariance,
                       score_blocks, stability_check)
 
@@ -117,7 +118,9 @@ class WhittleResult:
                     stability=self.extra.get("stability"))
 
     def predicted_psd(self, frequencies, e_af=0.0, e_ae=0.0, *, with_noise: bool = True) -> np.ndarray:
-        """The fitted model's one-sided angular-rate PSD [(rad/s)²/Hz] at a co-activation, (…, F).
+        """The fitted model's one-sided angular-rate PSD [(rad/s)²/Hz] at a co-activation, (…, F), from its
+        linearisation (also after a ``spectrum="simulated"`` fit: the simulated spectrum exists only as the
+        autocovariance of the fit's segments, ``WhittleProblem.autocov``).
 
         Args:
             frequencies: (F,) [Hz]; e_af, e_ae: FES excitations (scalars or one shape ``B``);
@@ -166,7 +169,16 @@ def _assumptions(prob, weight=None) -> list:
                    + ("; b_p is identified only through the width of the rest posture's own resonance, given "
                       "J and the muscles" if "b_p" in names else ""))
     names_m = list(p0.muscles.names)
+    if getattr(prob, "spectrum", "linear") == "simulated":
+        so = prob.sim_options
+        out.append(f"model spectrum simulated (variant {prob.variant}, u_h={prob.u_h if prob.u_h is not None else 0}):"
+                   f" {so['n_realisations']} drive realisations per condition (seed {so['seed']}, the same at every "
+                   f"parameter value), each from the condition's release equilibrium, {so['burn']:g} s burn-in, "
+                   f"dt {so['dt'] * 1e3:g} ms; the simulation's noise is in the errors (covariance x "
+                   f"{sim_inflation(prob):.4f})")
     for ci, c in enumerate(prob.conditions):
+        if getattr(prob, "spectrum", "linear") == "simulated":
+            break
         out.append(f"condition e_af={c[0]:.4g}, e_ae={c[1]:.4g}: linearised about its solved equilibrium "
                    f"(variant {prob.variant}, u_h={prob.u_h if prob.u_h is not None else 0})")
         if weight is None or prob.variant != "full":
@@ -225,13 +237,24 @@ def covariances(prob, x, dxdz, grad, L, E, H=None, *, rcond, block_hz=BLOCK_HZ) 
     """
     F = L.T @ L
     g = score_blocks(prob.I, E, L, prob.seg_index, prob.freq, block_hz)
-    out = dict(sandwich=hessian_uncertainty(F, grad, dxdz, prob.names, rcond, meat=model_meat(prob, x, L, E)),
-               block_sandwich=hessian_uncertainty(F, grad, dxdz, prob.names, rcond, meat=g.T @ g),
-               fisher=hessian_uncertainty(F, grad, dxdz, prob.names, rcond))
+    k = sim_inflation(prob)
+    out = dict(sandwich=hessian_uncertainty(F, grad, dxdz, prob.names, rcond, meat=k * model_meat(prob, x, L, E)),
+               block_sandwich=hessian_uncertainty(F, grad, dxdz, prob.names, rcond, meat=k * (g.T @ g)),
+               fisher=hessian_uncertainty(F / k, grad, dxdz, prob.names, rcond))
     if H is not None:
-        out["hessian"] = hessian_uncertainty(H, grad, dxdz, prob.names, rcond)
+        out["hessian"] = hessian_uncertainty(H / k, grad, dxdz, prob.names, rcond)
     out["n_blocks"] = int(g.shape[0])
+    out["inflation"] = k
     return out
+
+
+def sim_inflation(prob) -> float:
+    """The covariance factor 1 + 1/ρ of a simulated model spectrum (:func:`~.whittle_sim.inflation`); 1 for
+    the linear one."""
+    if getattr(prob, "spectrum", "linear") != "simulated":
+        return 1.0
+    return inflation(prob.sim_options["n_realisations"], max(prob.seg_n), prob.seg_n, prob.seg_condition,
+                     len(prob.conditions))
 
 
 def unstable_message(stab: list) -> str | None:
@@ -278,7 +301,10 @@ def build_result(prob, z_best, *, status, message, history, t_start, t_first_ste
                  cov_by_method={k: v["cov"] for k, v in covs.items() if isinstance(v, dict)},
                  reflex_weight=weight)
     notes = _assumptions(prob, weight)
-    if check_stability:
+    extra["spectrum"] = getattr(prob, "spectrum", "linear")
+    extra["sim_options"] = getattr(prob, "sim_options", None)
+    extra["covariance_inflation"] = covs["inflation"]
+    if check_stability and extra["spectrum"] == "linear":
         extra["stability"] = stability_check(params, drive, prob.conditions, variant=prob.variant, u_h=prob.u_h)
         msg = unstable_message(extra["stability"])
         if msg:

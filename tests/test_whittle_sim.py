@@ -1,0 +1,133 @@
+"""The Whittle likelihood with a simulated model spectrum (``spectrum="simulated"``,
+:mod:`wristjax.inference.whittle_sim`): the pooled autocovariance against direct sums, the simulated
+spectrum of the passive joint against its exact linear one, forward-mode derivatives against central
+differences, the covariance inflation, a recovery, and the option errors.
+
+Cheap problems: the passive joint ("no_muscle", linear at these amplitudes), data drawn as a stationary
+Gaussian series with the linear model's own spectrum (as in test_whittle.py).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import wristjax as wj
+from wristjax.inference.whittle_fit import make_whittle_problem
+from wristjax.inference.whittle_sim import inflation, simulated_autocovariance
+
+FS = 100.0
+TRUE_DRIVE = wj.TremorDrive(5.5, 0.35, 0.01)
+NOISE = 0.02
+FREE = ["k_p", "b_p", "drive_f0", "drive_half_width", "drive_rms", "gyro_noise"]
+
+
+def gaussian_series(S_fn, n, fs, rng, factor=8):
+    m = factor * n
+    f = np.fft.rfftfreq(m, 1.0 / fs)
+    S = S_fn(f)
+    S[0] = 0.0
+    X = np.sqrt(S * fs * m / 4.0) * (rng.standard_normal(f.size) + 1j * rng.standard_normal(f.size))
+    X[-1] = X[-1].real * np.sqrt(2.0)
+    return np.fft.irfft(X, n=m)[:n]
+
+
+@pytest.fixture(scope="module")
+def case():
+    p_true = wj.default_params().replace(k_p=0.36, b_p=0.025)
+
+    def S_fn(f):
+        out = wj.model_rate_psd(p_true, TRUE_DRIVE, 0.0, 0.0, jnp.asarray(f), variant="no_muscle")
+        return np.asarray(out["psd"]) + 2 * NOISE**2 / FS
+
+    x = gaussian_series(S_fn, 1200, FS, np.random.default_rng(5))
+    t = np.arange(x.size) / FS
+    seg = [wj.WhittleSegment(0.0, t[-1] + 1 / FS, 0.0, 0.0, "all")]
+    truth = dict(k_p=0.36, b_p=0.025, drive_f0=TRUE_DRIVE.f0, drive_half_width=TRUE_DRIVE.half_width,
+                 drive_rms=TRUE_DRIVE.rms, gyro_noise=NOISE)
+    return t, x, seg, truth, p_true
+
+
+def test_pooled_autocovariance_equals_direct_sums():
+    rng = np.random.default_rng(0)
+    w = rng.standard_normal((3, 50))
+    c = np.asarray(simulated_autocovariance(jnp.asarray(w), 60))
+    ref = [sum(np.dot(w[r, : 50 - k], w[r, k:]) for r in range(3)) / (3 * (50 - k)) for k in range(50)]
+    np.testing.assert_allclose(c[:50], ref, rtol=1e-12, atol=1e-14)
+    assert np.all(c[50:] == 0.0)
+
+
+def test_simulated_spectrum_of_the_passive_joint_is_its_linear_one(case):
+    """The passive joint is linear at these amplitudes: R = 64 realisations of 12 s give the linear
+    autocovariance to Monte-Carlo accuracy (c(0) within 15 %, the lag curves correlated > 0.97), and the
+    expected periodogram's in-band power within 10 %."""
+    t, x, seg, truth, p_true = case
+    xt = np.array([truth[n] for n in FREE])
+    lin = make_whittle_problem((t, x), p_true, segments=seg, free=FREE, variant="no_muscle")
+    sim = make_whittle_problem((t, x), p_true, segments=seg, free=FREE, variant="no_muscle", spectrum="simulated",
+                               sim_options=dict(n_realisations=64, burn=1.0))
+    c_lin = np.asarray(lin.autocov(xt)[0])[0]
+    c_sim = np.asarray(sim.autocov(xt)[0])[0]
+    assert abs(c_sim[0] / c_lin[0] - 1) < 0.15
+    assert np.corrcoef(c_lin[:300], c_sim[:300])[0, 1] > 0.97
+    E_lin, E_sim = np.asarray(lin.expected(xt)), np.asarray(sim.expected(xt))
+    assert abs(E_sim.sum() / E_lin.sum() - 1) < 0.10
+    assert np.all(np.isfinite(E_sim)) and np.all(E_sim > 0)
+
+
+def test_forward_mode_derivative_matches_central_differences(case):
+    t, x, seg, truth, p_true = case
+    prob = make_whittle_problem((t, x), p_true, segments=seg, free=FREE, variant="no_muscle", spectrum="simulated",
+                                sim_options=dict(n_realisations=4, burn=0.5))
+    xt = np.array([truth[n] for n in FREE])
+    L = np.asarray(prob.evaluate(xt)[1])
+    for j, name in enumerate(FREE):
+        h = 1e-5 * xt[j]
+        xp, xm = xt.copy(), xt.copy()
+        xp[j] += h
+        xm[j] -= h
+        fd = (np.log(np.asarray(prob.expected(xp))) - np.log(np.asarray(prob.expected(xm)))) / (2 * h)
+        err = np.abs(fd - L[:, j]).max() / np.abs(L[:, j]).max()
+        assert err < 1e-5, (name, err)
+
+
+def test_fit_recovers_the_passive_joint_with_inflated_errors(case):
+    """A fit from the defaults with the simulated spectrum (R = 16) converges, covers the truth within
+    3 s.e. and reports the inflation 1 + 1/ρ (ρ = 16: the simulations are 16 times the data)."""
+    t, x, seg, truth, p_true = case
+    p0 = wj.default_params()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = wj.fit_whittle((t, x), p0, segments=seg, free=FREE, variant="no_muscle", spectrum="simulated",
+                             sim_options=dict(n_realisations=16, burn=1.0), progress=False)
+    assert res.status == "converged"
+    assert res.extra["spectrum"] == "simulated"
+    assert res.extra["covariance_inflation"] == pytest.approx(1 + 1 / 16)
+    assert "stability" not in res.extra
+    assert any("model spectrum simulated" in a for a in res.assumptions)
+    for n in ("k_p", "b_p", "drive_f0", "drive_rms"):
+        e, s = res.estimate(n)
+        assert np.isfinite(s) and s > 0
+        assert abs(e - truth[n]) < 3 * s, (n, e, truth[n], s)
+
+
+def test_inflation_factor():
+    assert inflation(32, 600, [600, 600], [0, 1], 2) == pytest.approx(1 + 1 / 32)
+    assert inflation(10, 500, [500, 300, 200], [0, 0, 1], 2) == pytest.approx(1 + 800 / 5000)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(spectrum="exact"), "spectrum must be one of"),
+    (dict(sim_options=dict(n_realisations=4)), "only with spectrum='simulated'"),
+    (dict(spectrum="simulated", sim_options=dict(realisations=4)), "unknown key"),
+    (dict(spectrum="simulated", sim_options=dict(n_realisations=1)), "n_realisations"),
+    (dict(spectrum="simulated", sim_options=dict(dt=3e-3)), "must divide the sampling interval"),
+    (dict(spectrum="simulated", sim_options=dict(burn=-1.0)), "burn"),
+])
+def test_option_errors_name_the_option(case, kwargs, match):
+    t, x, seg, _, p_true = case
+    with pytest.raises(ValueError, match=match):
+        make_whittle_problem((t, x), p_true, segments=seg, free=FREE, variant="no_muscle", **kwargs)
