@@ -131,3 +131,54 @@ def test_option_errors_name_the_option(case, kwargs, match):
     t, x, seg, _, p_true = case
     with pytest.raises(ValueError, match=match):
         make_whittle_problem((t, x), p_true, segments=seg, free=FREE, variant="no_muscle", **kwargs)
+
+
+# --------------------------------------------------------------------------------------------------------------
+# the parametric bootstrap (covariance="bootstrap", wristjax.inference.whittle_bootstrap)
+# --------------------------------------------------------------------------------------------------------------
+def test_bootstrap_laws_reproduce_the_expected_periodogram(case):
+    """chol(Γ) chol(Γ)ᵀ = Γ (the Toeplitz law of the segment), and the mean periodogram of 400 replicates
+    drawn from it equals the likelihood's expected periodogram Ī within Monte-Carlo error (in-band sums
+    within 3 %, 1 Hz bands within 15 %)."""
+    from wristjax.inference.whittle import periodogram
+    from wristjax.inference.whittle_bootstrap import segment_laws
+
+    t, x, seg, truth, p_true = case
+    prob = make_whittle_problem((t, x), p_true, segments=seg, free=FREE, variant="no_muscle")
+    xt = np.array([truth[n] for n in FREE])
+    (n, bins, Lc), = segment_laws(prob, xt)
+    c, noise = prob.autocov(xt)
+    lag = np.arange(n)
+    G = np.asarray(c)[0][np.abs(lag[:, None] - lag[None, :])] + float(noise) ** 2 * np.eye(n)
+    np.testing.assert_allclose(Lc @ Lc.T, G, rtol=1e-10, atol=1e-12 * np.abs(G).max())
+    rng = np.random.default_rng(1)
+    Ib = np.mean([periodogram(Lc @ rng.standard_normal(n), FS)[1][bins] for _ in range(400)], axis=0)
+    E = np.asarray(prob.expected(xt))
+    assert abs(Ib.sum() / E.sum() - 1) < 0.03
+    f = prob.freq
+    for lo in range(1, 15):
+        m = (f >= lo) & (f < lo + 1)
+        assert abs(Ib[m].sum() / E[m].sum() - 1) < 0.15, lo
+
+
+def test_bootstrap_errors_agree_with_the_sandwich_on_gaussian_data(case):
+    """Gaussian data with the model's own spectrum: the sandwich is the estimator's spread to first order,
+    so 40 bootstrap refits give standard errors within a factor 1.6 of it, and the result says how many
+    refits converged."""
+    t, x, seg, truth, p_true = case
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = wj.fit_whittle((t, x), wj.default_params(), segments=seg, free=FREE, variant="no_muscle",
+                             covariance="bootstrap", n_boot=40, progress=False, check_stability=False)
+    b = res.extra["bootstrap"]
+    assert b["n_boot"] == 40 and b["n_converged"] >= 36 and b["estimates"].shape == (40, len(FREE))
+    se_b, se_s = res.extra["stderr_by_method"]["bootstrap"], res.extra["stderr_by_method"]["sandwich"]
+    np.testing.assert_array_equal(res.stderr, se_b)
+    ratio = np.asarray(se_b) / np.asarray(se_s)
+    assert np.all((ratio > 1 / 1.6) & (ratio < 1.6)), ratio
+
+
+def test_bootstrap_needs_enough_refits(case):
+    t, x, seg, _, p_true = case
+    with pytest.raises(ValueError, match="n_boot"):
+        wj.fit_whittle((t, x), p_true, segments=seg, free=FREE, variant="no_muscle", covariance="bootstrap", n_boot=5)

@@ -42,11 +42,12 @@ from .problem import FreeParam, FreeSpace, apply_free, natural, parse_free
 from .whittle_result import BLOCK_HZ, COVARIANCE_METHODS, WhittleResult, build_result
 from .whittle import (WHITTLE_BAND, WhittleSegment, rate_response, autocovariance_from_psd, deviance_slope,
                       expected_periodogram, periodogram, whittle_nll)
+from .whittle_bootstrap import parametric_bootstrap
 from .whittle_sim import SPECTRA, _n_buffer, check_sim_options, simulated_autocovariance, simulated_rates
 
 __all__ = ["WHITTLE_FIELDS", "SCALE_SYMMETRY", "WhittleProblem", "WhittleResult", "make_whittle_problem",
            "fit_whittle", "recording_segments", "episode_segments", "dominant_episodes", "check_scale_symmetry",
-           "DEFAULT_FREE_NO_FES", "DOMINANT_OFFSET_HZ"]
+           "DEFAULT_FREE_NO_FES", "DOMINANT_OFFSET_HZ", "lm_options", "lm_solve"]
 
 #: Whittle-only free names: (unit, default start)
 WHITTLE_FIELDS = {"drive_f0": ("Hz", 5.0), "drive_half_width": ("Hz", 0.3), "drive_rms": ("N m", 0.1),
@@ -541,7 +542,7 @@ def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None
                 ftol: float = 1e-10,
                 rcond: float = 1e-6, covariance: str = "sandwich", hessian: bool = False, block_hz: float = BLOCK_HZ,
                 progress=None, problem: WhittleProblem | None = None, check_stability: bool = True,
-                spectrum: str = "linear", sim_options: dict | None = None):
+                spectrum: str = "linear", sim_options: dict | None = None, n_boot: int = 100, boot_seed: int = 0):
     """Fit model parameters and an unknown stochastic tremor drive by the Whittle likelihood.
 
     (Over 80 lines only because this docstring documents every argument; the body is short.)
@@ -575,6 +576,9 @@ def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None
             "block_sandwich" (empirical meat over ``block_hz``-wide blocks of bins), "fisher" (F⁻¹), "hessian"
             (Laplace, the exact Hessian: an expensive compile for the full model).  Chosen by the measured
             coverage (benchmarks/results/whittle_coverage.md); every method is in ``extra["stderr_by_method"]``.
+            "bootstrap": the parametric bootstrap (:mod:`wristjax.inference.whittle_bootstrap`: ``n_boot`` Gaussian
+            recordings with the fitted spectrum, each refitted from the estimate; ``boot_seed`` seeds them):
+            the spread of the estimator itself, heavy tails along a ridge included; ``n_boot`` refits.
         hessian: also compute the exact Hessian (``result.hessian``, the "hessian" method).
         block_hz: block width [Hz] of the block sandwich.
         progress: callable(message) or False; problem: a prebuilt :class:`WhittleProblem`.
@@ -604,27 +608,17 @@ def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None
         raise ValueError(f"covariance must be one of {COVARIANCE_METHODS}, got {covariance!r}")
     if not block_hz > 0:
         raise ValueError(f"block_hz must be > 0 Hz, got {block_hz!r}")
+    if covariance == "bootstrap" and not (isinstance(n_boot, (int, np.integer)) and n_boot >= 10):
+        raise ValueError(f"n_boot must be an int >= 10 for covariance='bootstrap', got {n_boot!r}")
     t0 = time.time()
     log = reporter(progress)
     prob = problem or make_whittle_problem(data, params0, segments=segments, free=free, start=start,
                                            bounds=bounds, band=band, skip=skip, variant=variant, u_h=u_h,
                                            n_grid=n_grid, peak_band=peak_band, spectrum=spectrum,
                                            sim_options=sim_options)
-    capped = tuple(fp.transform != "identity" for fp in prob.spec)
-    opts = lm.LMOptions(n_data=int(prob.I.size), max_step=float(max_step), capped=capped, se_tol=float(se_tol),
-                        ftol=float(ftol))
-    state = lm.lm_init(jnp.asarray(prob.z0), int(prob.I.size), opts)
-    hist, t_first = [], None
-    for k in range(n_steps):
-        state, info = prob.lm_step(state, opts)
-        if t_first is None:
-            jax.block_until_ready(state.best_f)
-            t_first = time.time() - t0
-        hist.append(float(info["f"]))
-        if (k + 1) % 10 == 0 or k == 0:
-            log(f"whittle fit step {k + 1}/{n_steps}  best mean deviance {float(state.best_f):.6g}")
-        if int(state.code) != lm.RUNNING:
-            break
+    opts = lm_options(prob, max_step=max_step, se_tol=se_tol, ftol=ftol)
+    state, hist, t_first = lm_solve(prob, prob.z0, opts, n_steps, log=log)
+    t_first = (t_first - t0) if t_first is not None else None
     code = int(state.code)
     if not np.isfinite(float(state.best_f)):
         raise ValueError("fit_whittle: the likelihood is NaN/inf at the start (an equilibrium failed or the "
@@ -633,6 +627,37 @@ def fit_whittle(data, params0: Params | None = None, *, segments=None, free=None
     message = lm.RESULT_NAMES[code] + f" after {len(hist)} steps"
     if status == "diverged":
         warnings.warn(f"fit_whittle: {message}; kept the best point", RuntimeWarning, stacklevel=2)
+    boot = None
+    if covariance == "bootstrap":
+        log(f"parametric bootstrap: {n_boot} refits")
+        boot = parametric_bootstrap(prob, np.asarray(state.best_z), opts, n_boot=n_boot, seed=boot_seed,
+                                    n_steps=n_steps)
     return build_result(prob, np.asarray(state.best_z), status=status, message=message, history=np.array(hist),
                         t_start=t0, t_first_step=t_first, rcond=rcond, covariance=covariance, hessian=hessian,
-                        block_hz=block_hz, check_stability=check_stability)
+                        block_hz=block_hz, check_stability=check_stability, bootstrap=boot)
+
+
+def lm_options(prob: WhittleProblem, *, max_step: float = 0.5, se_tol: float = 0.01, ftol: float = 1e-10):
+    """The Levenberg-Marquardt options of a Whittle problem (capped log/logit coordinates)."""
+    capped = tuple(fp.transform != "identity" for fp in prob.spec)
+    return lm.LMOptions(n_data=int(prob.I.size), max_step=float(max_step), capped=capped, se_tol=float(se_tol),
+                        ftol=float(ftol))
+
+
+def lm_solve(prob: WhittleProblem, z0, opts, n_steps: int, *, log=None):
+    """Levenberg-Marquardt from unconstrained z0 (P,) on ``prob``'s deviance residuals: the loop of
+    :func:`fit_whittle` (and of every bootstrap refit).  Returns (final LMState, loss history (list),
+    wall-clock time at the end of the first step or None)."""
+    state = lm.lm_init(jnp.asarray(z0), int(prob.I.size), opts)
+    hist, t_first = [], None
+    for k in range(n_steps):
+        state, info = prob.lm_step(state, opts)
+        if t_first is None:
+            jax.block_until_ready(state.best_f)
+            t_first = time.time()
+        hist.append(float(info["f"]))
+        if log is not None and ((k + 1) % 10 == 0 or k == 0):
+            log(f"whittle fit step {k + 1}/{n_steps}  best mean deviance {float(state.best_f):.6g}")
+        if int(state.code) != lm.RUNNING:
+            break
+    return state, hist, t_first

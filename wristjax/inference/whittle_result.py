@@ -200,7 +200,7 @@ def _assumptions(prob, weight=None) -> list:
 
 
 #: covariance methods of :func:`wristjax.fit_whittle` (``covariance=``; :func:`build_result`)
-COVARIANCE_METHODS = ("sandwich", "block_sandwich", "fisher", "hessian")
+COVARIANCE_METHODS = ("sandwich", "block_sandwich", "fisher", "hessian", "bootstrap")
 #: width [Hz] of the blocks of adjacent bins whose score contributions the sandwich treats as independent
 BLOCK_HZ = 1.0
 
@@ -273,7 +273,8 @@ def unstable_message(stab: list) -> str | None:
 
 
 def build_result(prob, z_best, *, status, message, history, t_start, t_first_step, rcond,
-                 covariance="sandwich", hessian=False, block_hz=BLOCK_HZ, check_stability=True) -> WhittleResult:
+                 covariance="sandwich", hessian=False, block_hz=BLOCK_HZ, check_stability=True,
+                 bootstrap=None) -> WhittleResult:
     """Uncertainty (:func:`covariances`; ``covariance`` picks ``stderr``/``cov``), spectra and assumptions at
     the best point.  The exact Hessian is computed only for ``covariance="hessian"`` or ``hessian=True``
     (its compile is the most expensive piece of a full-model fit).  ``check_stability``: the rightmost
@@ -288,6 +289,12 @@ def build_result(prob, z_best, *, status, message, history, t_start, t_first_ste
     g = np.sum((1.0 - prob.I / E)[:, None] * L, axis=0)  # ∂ℓ/∂x = Σ_k (1 - I_k/Ī_k) ∂log Ī_k/∂x
     H = np.asarray(prob.hessian(xj)) if (hessian or covariance == "hessian") else None
     covs = covariances(prob, x_best, dxdz, np.asarray(g), L, E, H, rcond=rcond, block_hz=block_hz)
+    if bootstrap is not None:  # the replicates' spread; identifiability messages from the Fisher information
+        cb = np.asarray(bootstrap["cov"]) * covs["inflation"]  # a simulated spectrum's own noise, as above
+        sb = np.sqrt(np.diag(cb))
+        covs["bootstrap"] = dict(se=sb, cov=cb, corr=cb / np.outer(sb, sb), messages=covs["fisher"]["messages"])
+    elif covariance == "bootstrap":
+        raise ValueError("covariance='bootstrap' needs the bootstrap's result (fit_whittle computes it)")
     unc = covs[covariance]
     if unc["messages"]:
         warnings.warn("wristjax.fit_whittle: poorly identified parameters: " + " | ".join(unc["messages"]),
@@ -310,6 +317,8 @@ def build_result(prob, z_best, *, status, message, history, t_start, t_first_ste
         if msg:
             warnings.warn("wristjax.fit_whittle: " + msg, RuntimeWarning, stacklevel=3)
             notes.append("WARNING: " + msg)
+    if bootstrap is not None:
+        extra["bootstrap"] = {k: v for k, v in bootstrap.items() if k not in ("cov", "se")}
     if H is not None:
         extra["hessian_asymmetry"] = float(np.max(np.abs(H - H.T)) / max(np.max(np.abs(H)), 1e-300))
     return WhittleResult(params=params, drive=drive, gyro_noise=noise, names=prob.names,
