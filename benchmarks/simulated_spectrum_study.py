@@ -141,8 +141,10 @@ def report():
             lines.append(f"| {r['variant']} | {r['segment']} | {r['name']} | {r['ad_max']:.3g} | "
                          + " | ".join(f"{r['fd_max'][f'{h:g}']:.3g}" for h in STEPS) + " |")
         lines += ["", "Pathwise tangent max |dω/dk_p| [rad/s per N·m/rad] in 1 s windows starting at t (4 drive "
-                  "realisations from the release equilibrium, no burn-in); the divergence of a 1e-9 relative "
-                  "perturbation of k_p, per unit k_p, agrees with it to 3 digits in every window:", "",
+                  "realisations from the release equilibrium, no burn-in, every 2 s); the divergence of a 1e-9 "
+                  "relative perturbation of k_p, per unit k_p, is within "
+                  f"{100 * max(abs(d_ / a_ - 1) for r in s['tangent'] for a_, d_ in zip(r['max_tangent'], r['max_divergence_1e9'])):.1f}"
+                  " % of it in every window:", "",
                   "| model | condition | " + " | ".join(f"t = {t:g} s" for t in s["tangent"][0]["t_s"]) + " |",
                   "|---|---|" + "---|" * len(s["tangent"][0]["t_s"])]
         for r in s["tangent"]:

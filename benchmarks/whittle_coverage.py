@@ -102,14 +102,15 @@ def make_case(seed, p0, e_af, e_ae, variant=VARIANT, kind="simulate", scale=1.0)
     return rec, truth
 
 
-def whittle_case(rec, truth, p0, skip=2.0, variant=VARIANT, hessian=True, spectrum="linear", sim_options=None):
+def whittle_case(rec, truth, p0, skip=2.0, variant=VARIANT, hessian=True, spectrum="linear", sim_options=None,
+                 covariance="sandwich"):
     """One Whittle fit; per free name the estimate, truth and the error in s.e. of every covariance method
     (``z`` of the default, ``z_by_method``); ``hessian``: also the exact Hessian's (its compile is long);
     ``spectrum``, ``sim_options``: as :func:`wristjax.fit_whittle`."""
     t0 = time.time()
     prob = make_whittle_problem(rec, p0, free=FREE, variant=variant, skip=skip, spectrum=spectrum,
                                 sim_options=sim_options)  # compiled once per structure
-    res = wj.fit_whittle(rec, p0, problem=prob, progress=False, hessian=hessian)
+    res = wj.fit_whittle(rec, p0, problem=prob, progress=False, hessian=hessian, covariance=covariance)
     row = dict(status=res.status, n_steps=res.n_steps, wall_s=time.time() - t0, first_step_s=res.first_step_time,
                nll=res.nll, covariance=res.extra["covariance_method"], n_blocks=res.extra["n_blocks"])
     for n in FREE:
@@ -173,11 +174,17 @@ def markdown(summary, sin_summary, meta):
         for n in summary:
             cells = [f"{100 * by[m][n]['coverage_2se']:.0f} % / {by[m][n]['mean_error_se']:+.2f}" for m in by]
             lines.append(f"| `{n}` | " + " | ".join(cells) + " |")
+    if meta.get("first_20"):
+        lines += ["", "The first 20 seeds alone (the default method; a 20-seed coverage of a true 90 % has a binomial "
+                  "standard error of 7 points):", "", "| parameter | " + " | ".join(f"`{n}`" for n in meta["first_20"])
+                  + " |", "|---|" + "---|" * len(meta["first_20"]),
+                  "| inside 2 s.e. | " + " | ".join(f"{100 * v['coverage_2se']:.0f} %" for v in meta["first_20"].values())
+                  + " |"]
     lines += ["", f"Timing: {meta['timing']}", ""]
     return "\n".join(lines)
 
 
-def main(n_seeds=20, variant=VARIANT, hessian=True):
+def main(n_seeds=20, variant=VARIANT, hessian=True, covariance="sandwich"):
     p0 = wj.default_params()
     cv = wj.zero_torque_curve(p0)
     e_af, e_ae = (float(v) for v in wj.f0(cv, U_C0))
@@ -187,7 +194,7 @@ def main(n_seeds=20, variant=VARIANT, hessian=True):
         t0 = time.time()
         rec, truth = make_case(seed, p0, e_af, e_ae, variant)
         t_sim = time.time() - t0
-        row = whittle_case(rec, truth, p0, variant=variant, hessian=hessian)
+        row = whittle_case(rec, truth, p0, variant=variant, hessian=hessian, covariance=covariance)
         row["seed"], row["simulate_s"] = seed, t_sim
         rows.append(row)
         print(json.dumps({"seed": seed, **{n: {m: round(v, 3) for m, v in row[n]["z_by_method"].items()}
@@ -212,7 +219,9 @@ def main(n_seeds=20, variant=VARIANT, hessian=True):
     methods = list(rows[0]["k_p"]["z_by_method"])
     meta["summary_by_method"] = {m: summarise(rows, REPORT + ["gyro_noise"], m) for m in methods}
     meta["covariance_default"] = rows[0]["covariance"]
-    sfx = "" if variant == VARIANT else f"_{variant}"
+    sfx = ("" if variant == VARIANT else f"_{variant}") + ("" if covariance == "sandwich" else f"_{covariance}")
+    if n_seeds > 20:  # the first 20 seeds alone (the study's earlier size): a 20-seed coverage is ±5-7 points
+        meta["first_20"] = summarise(rows[:20], REPORT + ["gyro_noise"])
     (OUT / f"whittle_coverage{sfx}.json").write_text(json.dumps(dict(meta=meta, summary=summary, rows=rows), indent=1))
     report(sfx)
 
@@ -293,6 +302,8 @@ if __name__ == "__main__":
                  float(a[3]) if len(a) > 3 else 2.0)
     elif sys.argv[1:2] == ["report"]:
         report()
+    elif sys.argv[1:2] == ["bootstrap"]:  # the parametric bootstrap's own coverage (n_boot = 100 refits per seed)
+        main(int(sys.argv[2]) if len(sys.argv) > 2 else 20, VARIANT, hessian=False, covariance="bootstrap")
     elif sys.argv[1:2] == ["full"]:  # no exact Hessian: its compile alone took 256 s on this CPU
         main(int(sys.argv[2]) if len(sys.argv) > 2 else 20, "full", hessian=False)
     elif sys.argv[1:2] == ["partial"]:  # the seeds a stopped study finished (its _rows.json)

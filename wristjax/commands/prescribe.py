@@ -78,7 +78,8 @@ def register(sub) -> None:
                    "further than this from the median frame peak [Hz] are another tremor state and not fitted "
                    "(default: %(default)s)")
     p.add_argument("--covariance", default="sandwich", choices=list(COVARIANCE_METHODS), help="standard errors of "
-                   "the Whittle drive fit (default: %(default)s; see wristjax.fit_whittle)")
+                   "the Whittle drive fit (default: %(default)s; 'bootstrap' refits 100 Gaussian replicates: minutes for the "
+                   "full model; see wristjax.fit_whittle)")
     p.add_argument("--simulate-check", type=float, default=30.0, help="seconds of nonlinear simulation under one "
                    "drive realisation, with and without the prescribed co-activation, to check the linear "
                    "prediction (wristjax.prescription.simulated_reduction; 0: skip; default: %(default)s)")
