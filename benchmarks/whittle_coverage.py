@@ -202,7 +202,8 @@ def main(n_seeds=20, variant=VARIANT, hessian=True, covariance="sandwich"):
                           "steps": row["n_steps"], "wall_s": round(row["wall_s"], 1), "sim_s": round(t_sim, 1)}),
               flush=True)
         OUT.mkdir(parents=True, exist_ok=True)  # the rows so far (a long study can be stopped and reported)
-        (OUT / f"whittle_coverage{'' if variant == VARIANT else '_' + variant}_rows.json").write_text(
+        (OUT / (f"whittle_coverage{'' if variant == VARIANT else '_' + variant}"
+                f"{'' if covariance == 'sandwich' else '_' + covariance}_rows.json")).write_text(
             json.dumps(rows, indent=1))
     w = [r["wall_s"] for r in rows]
     meta = dict(n_seeds=n_seeds, C0_point=dict(u_c0=U_C0, e_af=e_af, e_ae=e_ae),

@@ -4,7 +4,9 @@ Modules: :mod:`.problem` (free-parameter names, the batched residuals), :mod:`.l
 Levenberg–Marquardt solver), :mod:`.fitting` (the driver :func:`fit`), :mod:`.uncertainty`
 (Gauss–Newton covariance, identifiability), :mod:`.result` (:class:`FitResult`, :func:`save_fit`),
 :mod:`.whittle` / :mod:`.whittle_fit` / :mod:`.whittle_result` (the frequency-domain likelihood under an
-unknown stochastic tremor drive: :func:`fit_whittle`, :class:`WhittleResult`, :func:`spectrum_check`),
+unknown stochastic tremor drive: :func:`fit_whittle`, :class:`WhittleResult`, :func:`spectrum_check`;
+:mod:`.whittle_sim` its model spectrum simulated from the nonlinear model, :mod:`.whittle_bootstrap` its
+parametric bootstrap),
 :mod:`.varpro` (the variable-projection start of the sinusoidal drive, :func:`linear_drive_start`; :func:`fit`'s
 default ``drive_start``).
 

@@ -19,6 +19,12 @@ Identifiability (stated in every result's ``assumptions``):
   passive joint damping b_p: with J held, b_p sets the width of the rest posture's own resonance, which
   the drive's resonator cannot imitate (on the shipped watch trace freeing b_p lowers the NLL by 10.6,
   freeing k_p as well by 0.9 more, with k_p running to 0.01 N·m/rad: ``benchmarks/whittle_real_trace.py``).
+
+Model spectrum (``spectrum=``): the linearisation at each condition's equilibrium (default), or simulations
+of the nonlinear model (:mod:`.whittle_sim`; measured: in the simplified model it changes no coverage, and
+the full model at rest is too sensitive to its parameters for pathwise derivatives,
+``benchmarks/results/simulated_spectrum.md``).  Errors (``covariance=``): :mod:`.whittle_result`, and the
+parametric bootstrap :mod:`.whittle_bootstrap`.
 """
 
 from __future__ import annotations
