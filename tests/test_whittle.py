@@ -39,18 +39,25 @@ def gaussian_series(S_fn, n, fs, rng, factor=8):
     return np.fft.irfft(X, n=m)[:n]
 
 
-@pytest.fixture(scope="module")
-def passive_case():
+def passive_data(n=3000, seed=3):
+    """(t, x, segments, truth) of the passive joint (k_p 0.36, b_p 0.025) under TRUE_DRIVE with gyro noise:
+    a Gaussian series of n samples with the linear model's own spectrum (also used by test_whittle_sim.py)."""
     p_true = wj.default_params().replace(k_p=0.36, b_p=0.025)
+
     def S_fn(f):
         out = wj.model_rate_psd(p_true, TRUE_DRIVE, 0.0, 0.0, jnp.asarray(f), variant="no_muscle")
         return np.asarray(out["psd"]) + 2 * NOISE**2 / FS
-    x = gaussian_series(S_fn, 3000, FS, np.random.default_rng(3))
+    x = gaussian_series(S_fn, n, FS, np.random.default_rng(seed))
     t = np.arange(x.size) / FS
     seg = [wj.WhittleSegment(0.0, t[-1] + 1 / FS, 0.0, 0.0, "all")]
     truth = dict(k_p=0.36, b_p=0.025, drive_f0=TRUE_DRIVE.f0, drive_half_width=TRUE_DRIVE.half_width,
                  drive_rms=TRUE_DRIVE.rms, gyro_noise=NOISE)
     return t, x, seg, truth
+
+
+@pytest.fixture(scope="module")
+def passive_case():
+    return passive_data()
 
 
 def test_expected_periodogram_of_white_noise_and_of_an_ar1():

@@ -18,37 +18,16 @@ import pytest
 import wristjax as wj
 from wristjax.inference.whittle_fit import make_whittle_problem
 from wristjax.inference.whittle_sim import inflation, simulated_autocovariance
+from test_whittle import passive_data  # noqa: E402  (the same Gaussian data as the linear tests)
 
 FS = 100.0
-TRUE_DRIVE = wj.TremorDrive(5.5, 0.35, 0.01)
-NOISE = 0.02
 FREE = ["k_p", "b_p", "drive_f0", "drive_half_width", "drive_rms", "gyro_noise"]
-
-
-def gaussian_series(S_fn, n, fs, rng, factor=8):
-    m = factor * n
-    f = np.fft.rfftfreq(m, 1.0 / fs)
-    S = S_fn(f)
-    S[0] = 0.0
-    X = np.sqrt(S * fs * m / 4.0) * (rng.standard_normal(f.size) + 1j * rng.standard_normal(f.size))
-    X[-1] = X[-1].real * np.sqrt(2.0)
-    return np.fft.irfft(X, n=m)[:n]
 
 
 @pytest.fixture(scope="module")
 def case():
-    p_true = wj.default_params().replace(k_p=0.36, b_p=0.025)
-
-    def S_fn(f):
-        out = wj.model_rate_psd(p_true, TRUE_DRIVE, 0.0, 0.0, jnp.asarray(f), variant="no_muscle")
-        return np.asarray(out["psd"]) + 2 * NOISE**2 / FS
-
-    x = gaussian_series(S_fn, 1200, FS, np.random.default_rng(5))
-    t = np.arange(x.size) / FS
-    seg = [wj.WhittleSegment(0.0, t[-1] + 1 / FS, 0.0, 0.0, "all")]
-    truth = dict(k_p=0.36, b_p=0.025, drive_f0=TRUE_DRIVE.f0, drive_half_width=TRUE_DRIVE.half_width,
-                 drive_rms=TRUE_DRIVE.rms, gyro_noise=NOISE)
-    return t, x, seg, truth, p_true
+    """test_whittle's passive-joint data, 12 s (rng 5), and its true parameters."""
+    return (*passive_data(1200, 5), wj.default_params().replace(k_p=0.36, b_p=0.025))
 
 
 def test_pooled_autocovariance_equals_direct_sums():
@@ -107,6 +86,8 @@ def test_fit_recovers_the_passive_joint_with_inflated_errors(case):
     assert res.extra["spectrum"] == "simulated"
     assert res.extra["covariance_inflation"] == pytest.approx(1 + 1 / 16)
     assert "stability" not in res.extra
+    dc = res.extra["derivative_check"]
+    assert dc["ok"] and max(dc["rel_error"]) < 1e-3, dc
     assert any("model spectrum simulated" in a for a in res.assumptions)
     for n in ("k_p", "b_p", "drive_f0", "drive_rms"):
         e, s = res.estimate(n)
@@ -182,3 +163,23 @@ def test_bootstrap_needs_enough_refits(case):
     t, x, seg, _, p_true = case
     with pytest.raises(ValueError, match="n_boot"):
         wj.fit_whittle((t, x), p_true, segments=seg, free=FREE, variant="no_muscle", covariance="bootstrap", n_boot=5)
+
+
+@pytest.mark.slow
+def test_derivative_check_flags_the_full_model_at_rest():
+    """The full model at rest is too sensitive to its parameters for pathwise derivatives
+    (benchmarks/results/simulated_spectrum.md): the check must say so, where it passes the passive joint."""
+    from wristjax.data import sinusoid_protocol, synthetic_recording
+    from wristjax.inference.whittle_sim import derivative_check
+
+    import jax
+
+    p = wj.default_params()
+    prot = sinusoid_protocol(duration=8.0, tremor_amplitude=0.0, steps=((0.0, 0.0, 0.0),), sampling_rate=FS)
+    rec = synthetic_recording(p, prot, jax.random.PRNGKey(0), tremor_drive=wj.TremorDrive(3.9, 0.23, 0.016))
+    prob = make_whittle_problem(rec, p, free=["k_p", "b_p", "drive_rms"], variant="full", spectrum="simulated",
+                                sim_options=dict(n_realisations=4))
+    z = prob.z0
+    L = np.asarray(prob.evaluate(prob.natural(z)[0])[1])
+    dc = derivative_check(prob, z, L)
+    assert not dc["ok"] and max(dc["rel_error"]) > 1.0, dc

@@ -14,7 +14,7 @@ from ..tremor.stochastic import TremorDrive
 from .uncertainty import IdentifiabilityWarning, hessian_uncertainty
 from .result import parameter_table
 from ..signal import frame_spectra, spectral_peak
-from .whittle_sim import inflation
+from .whittle_sim import derivative_check, inflation
 from .whittle import (autocovariance_from_psd, expected_welch, model_rate_psd, periodogram_covariance,
                       score_blocks, stability_check)
 
@@ -311,6 +311,19 @@ def build_result(prob, z_best, *, status, message, history, t_start, t_first_ste
     extra["spectrum"] = getattr(prob, "spectrum", "linear")
     extra["sim_options"] = getattr(prob, "sim_options", None)
     extra["covariance_inflation"] = covs["inflation"]
+    if extra["spectrum"] == "simulated":  # the simulated spectrum's derivatives, checked at the best point
+        dc = derivative_check(prob, z_best, L)
+        extra["derivative_check"] = dc
+        if not dc["ok"]:
+            msg = ("the simulated spectrum is not differentiable at the estimate (forward mode against central "
+                   "differences along a random direction: relative error " +
+                   ", ".join(f"{s.label or i}: {e:.2g}" for i, (s, e) in enumerate(zip(prob.segments,
+                                                                                      dc["rel_error"], strict=True)))
+                   + "): the model's trajectories are too sensitive to its parameters there (the full model at "
+                   "rest, benchmarks/results/simulated_spectrum.md); the fit could not follow its gradient and "
+                   "the errors are not reliable")
+            warnings.warn("wristjax.fit_whittle: " + msg, RuntimeWarning, stacklevel=3)
+            notes.append("WARNING: " + msg)
     if check_stability and extra["spectrum"] == "linear":
         extra["stability"] = stability_check(params, drive, prob.conditions, variant=prob.variant, u_h=prob.u_h)
         msg = unstable_message(extra["stability"])

@@ -35,8 +35,8 @@ from ..dynamics import delay_steps, simulate
 from ..inputs import make_inputs
 from ..tremor.stochastic import TremorDrive, drive_signal
 
-__all__ = ["SIM_DEFAULTS", "SPECTRA", "check_sim_options", "simulated_rates", "simulated_autocovariance",
-           "inflation"]
+__all__ = ["SIM_DEFAULTS", "SPECTRA", "DERIVATIVE_TOL", "check_sim_options", "simulated_rates",
+           "simulated_autocovariance", "inflation", "derivative_check"]
 
 #: model spectra of :func:`wristjax.fit_whittle` (``spectrum=``)
 SPECTRA = ("linear", "simulated")
@@ -126,3 +126,41 @@ def inflation(n_realisations: int, n_sim: int, seg_n, seg_condition, n_condition
         meas[c] += n
     rho = n_realisations * n_sim / np.max(meas)
     return float(1.0 + 1.0 / rho)
+
+
+#: relative mismatch between the forward-mode and the central-difference directional derivative of log Ī
+#: above which :func:`derivative_check` flags a segment (measured: 2.9e-5 where the model is smooth, the full
+#: model with FES on; 60x off for the full model at rest, benchmarks/results/simulated_spectrum.md)
+DERIVATIVE_TOL = 0.1
+
+
+def derivative_check(prob, z, L, *, h: float = 1e-4, seed: int = 0) -> dict:
+    """Is the simulated spectrum differentiable at z?  Forward mode against central differences along one
+    random direction of the unconstrained coordinates, per segment.
+
+    A model whose trajectories are too sensitive to its parameters (the full model at rest: a relative
+    change of 1e-4 in k_p decorrelates the rate within seconds) gives a simulated spectrum that is rough at
+    small scales; its forward-mode derivative is then the pathwise one, orders of magnitude off the
+    spectrum's slope, and a gradient fit on it cannot move.
+
+    Args:
+        prob: a ``spectrum="simulated"`` WhittleProblem; z (P,) unconstrained; L (K, P) ∂log Ī/∂x at z;
+        h: step in z (a relative change of h for log-transformed parameters); seed: of the direction.
+
+    Returns:
+        dict: ``rel_error`` per segment (‖FD - AD‖ / ‖AD‖ over its bins), ``ok`` (all below
+        :data:`DERIVATIVE_TOL`), ``h``.
+    """
+    z = np.asarray(z, float)
+    d = np.random.default_rng(seed).standard_normal(z.size)
+    d /= np.linalg.norm(d)
+    x, dxdz = prob.natural(z)
+    ad = np.asarray(L) @ (np.asarray(dxdz) * d)
+    lp = np.log(np.asarray(prob.expected(prob.natural(z + h * d)[0])))
+    lm_ = np.log(np.asarray(prob.expected(prob.natural(z - h * d)[0])))
+    fd = (lp - lm_) / (2 * h)
+    rel = []
+    for s in range(len(prob.segments)):
+        m = prob.seg_index == s
+        rel.append(float(np.linalg.norm(fd[m] - ad[m]) / max(np.linalg.norm(ad[m]), 1e-300)))
+    return dict(rel_error=rel, ok=bool(np.all(np.asarray(rel) < DERIVATIVE_TOL)), h=float(h))
