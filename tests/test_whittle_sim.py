@@ -21,6 +21,8 @@ from wristjax.inference.whittle_sim import inflation, simulated_autocovariance
 from test_whittle import passive_data  # noqa: E402  (the same Gaussian data as the linear tests)
 
 FS = 100.0
+#: one set of simulation options for every test here: one compiled problem structure serves them all
+SIM = dict(n_realisations=32, burn=1.0)
 FREE = ["k_p", "b_p", "drive_f0", "drive_half_width", "drive_rms", "gyro_noise"]
 
 
@@ -40,14 +42,14 @@ def test_pooled_autocovariance_equals_direct_sums():
 
 
 def test_simulated_spectrum_of_the_passive_joint_is_its_linear_one(case):
-    """The passive joint is linear at these amplitudes: R = 64 realisations of 12 s give the linear
+    """The passive joint is linear at these amplitudes: R = 32 realisations of 12 s give the linear
     autocovariance to Monte-Carlo accuracy (c(0) within 15 %, the lag curves correlated > 0.97), and the
     expected periodogram's in-band power within 10 %."""
     t, x, seg, truth, p_true = case
     xt = np.array([truth[n] for n in FREE])
     lin = make_whittle_problem((t, x), p_true, segments=seg, free=FREE, variant="no_muscle")
     sim = make_whittle_problem((t, x), p_true, segments=seg, free=FREE, variant="no_muscle", spectrum="simulated",
-                               sim_options=dict(n_realisations=64, burn=1.0))
+                               sim_options=SIM)
     c_lin = np.asarray(lin.autocov(xt)[0])[0]
     c_sim = np.asarray(sim.autocov(xt)[0])[0]
     assert abs(c_sim[0] / c_lin[0] - 1) < 0.15
@@ -60,7 +62,7 @@ def test_simulated_spectrum_of_the_passive_joint_is_its_linear_one(case):
 def test_forward_mode_derivative_matches_central_differences(case):
     t, x, seg, truth, p_true = case
     prob = make_whittle_problem((t, x), p_true, segments=seg, free=FREE, variant="no_muscle", spectrum="simulated",
-                                sim_options=dict(n_realisations=4, burn=0.5))
+                                sim_options=SIM)
     xt = np.array([truth[n] for n in FREE])
     L = np.asarray(prob.evaluate(xt)[1])
     for j, name in enumerate(FREE):
@@ -74,17 +76,17 @@ def test_forward_mode_derivative_matches_central_differences(case):
 
 
 def test_fit_recovers_the_passive_joint_with_inflated_errors(case):
-    """A fit from the defaults with the simulated spectrum (R = 16) converges, covers the truth within
-    3 s.e. and reports the inflation 1 + 1/ρ (ρ = 16: the simulations are 16 times the data)."""
+    """A fit from the defaults with the simulated spectrum (R = 32) converges, covers the truth within
+    3 s.e. and reports the inflation 1 + 1/ρ (ρ = 32: the simulations are 32 times the data)."""
     t, x, seg, truth, p_true = case
     p0 = wj.default_params()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = wj.fit_whittle((t, x), p0, segments=seg, free=FREE, variant="no_muscle", spectrum="simulated",
-                             sim_options=dict(n_realisations=16, burn=1.0), progress=False)
+                             sim_options=SIM, progress=False)
     assert res.status == "converged"
     assert res.extra["spectrum"] == "simulated"
-    assert res.extra["covariance_inflation"] == pytest.approx(1 + 1 / 16)
+    assert res.extra["covariance_inflation"] == pytest.approx(1 + 1 / 32)
     assert "stability" not in res.extra
     dc = res.extra["derivative_check"]
     assert dc["ok"] and max(dc["rel_error"]) < 1e-3, dc
