@@ -3,6 +3,10 @@
 spectrum of the passive joint against its exact linear one, forward-mode derivatives against central
 differences, the covariance inflation, a recovery, and the option errors.
 
+The default run has the direct sums, the recovery (whose derivative check compares forward mode with central
+differences along a random direction), the bootstrap's law, the inflation and the errors; the slow set adds
+the linear-spectrum comparison, the per-parameter central differences and the bootstrap against the sandwich.
+
 Cheap problems: the passive joint ("no_muscle", linear at these amplitudes), data drawn as a stationary
 Gaussian series with the linear model's own spectrum (as in test_whittle.py).
 """
@@ -41,6 +45,7 @@ def test_pooled_autocovariance_equals_direct_sums():
     assert np.all(c[50:] == 0.0)
 
 
+@pytest.mark.slow  # 8-22 s: the default run keeps the cheap checks and the recovery
 def test_simulated_spectrum_of_the_passive_joint_is_its_linear_one(case):
     """The passive joint is linear at these amplitudes: R = 32 realisations of 12 s give the linear
     autocovariance to Monte-Carlo accuracy (c(0) within 15 %, the lag curves correlated > 0.97), and the
@@ -59,6 +64,7 @@ def test_simulated_spectrum_of_the_passive_joint_is_its_linear_one(case):
     assert np.all(np.isfinite(E_sim)) and np.all(E_sim > 0)
 
 
+@pytest.mark.slow  # 8-22 s: the default run keeps the cheap checks and the recovery
 def test_forward_mode_derivative_matches_central_differences(case):
     t, x, seg, truth, p_true = case
     prob = make_whittle_problem((t, x), p_true, segments=seg, free=FREE, variant="no_muscle", spectrum="simulated",
@@ -144,6 +150,7 @@ def test_bootstrap_laws_reproduce_the_expected_periodogram(case):
         assert abs(Ib[m].sum() / E[m].sum() - 1) < 0.15, lo
 
 
+@pytest.mark.slow  # 8-22 s: the default run keeps the cheap checks and the recovery
 def test_bootstrap_errors_agree_with_the_sandwich_on_gaussian_data(case):
     """Gaussian data with the model's own spectrum: the sandwich is the estimator's spread to first order,
     so 40 bootstrap refits give standard errors within a factor 1.6 of it, and the result says how many

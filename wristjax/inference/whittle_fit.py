@@ -369,18 +369,19 @@ def _compiled(spec, C, seg_cond, seg_shapes, fs, n_grid, n_max, variant, u_h, sp
         return autocovariance_from_psd(S, fs, n_max), jnp.all(lin.ok), weight
 
     def autocov_simulated(p, drv):
-        """Per condition: :func:`~.whittle_sim.simulated_rates` of R common-random-number keys (n_max samples
-        after the burn-in), pooled into :func:`~.whittle_sim.simulated_autocovariance`."""
+        """Per condition (one vmap): :func:`~.whittle_sim.simulated_rates` of R common-random-number keys
+        (n_max samples after the burn-in), pooled into :func:`~.whittle_sim.simulated_autocovariance`."""
         R = sim["n_realisations"]
         keys = jax.random.split(jax.random.PRNGKey(sim["seed"]), len(C) * R).reshape((len(C), R) + (-1,))
-        cs, ok = [], jnp.asarray(True)
-        for ci, (a, b) in enumerate(C):
-            w = simulated_rates(p, drv, float(a), float(b), keys[ci], n=n_max, fs=fs, dt=sim["dt"],
-                                burn=sim["burn"], variant=variant, u_h=u_h, n_buffer=n_buffer)
-            ok = ok & jnp.all(jnp.isfinite(w))
-            cs.append(simulated_autocovariance(jnp.where(jnp.isfinite(w), w, 0.0), n_max))
+
+        def one(a, b, k):
+            w = simulated_rates(p, drv, a, b, k, n=n_max, fs=fs, dt=sim["dt"], burn=sim["burn"], variant=variant,
+                                u_h=u_h, n_buffer=n_buffer)
+            return simulated_autocovariance(jnp.where(jnp.isfinite(w), w, 0.0), n_max), jnp.all(jnp.isfinite(w))
+
+        c, ok = jax.vmap(one)(jnp.asarray(C[:, 0]), jnp.asarray(C[:, 1]), keys)
         weight = jnp.full((len(C), p.n_muscles), jnp.nan)  # no linearised reflex gain: the model is simulated
-        return jnp.stack(cs), ok, weight
+        return c, jnp.all(ok), weight
 
     def autocov(xv, I, p0, d0):
         """(autocovariance (C, n_max) of each condition's rate without noise, gyro noise, all ok, reflex weight)."""

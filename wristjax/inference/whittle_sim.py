@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..dynamics import delay_steps, simulate
-from ..inputs import make_inputs
+from ..inputs import constant, make_inputs
 from ..tremor.stochastic import TremorDrive, drive_signal
 
 __all__ = ["SIM_DEFAULTS", "SPECTRA", "DERIVATIVE_TOL", "check_sim_options", "simulated_rates",
@@ -85,7 +85,7 @@ def simulated_rates(params, drive: TremorDrive, e_af, e_ae, keys, *, n: int, fs:
 
     Args:
         params: :class:`~wristjax.params.Params` (may be traced); drive: :class:`TremorDrive`.
-        e_af, e_ae: FES excitations (scalars); keys: (R,) ``jax.random`` keys.
+        e_af, e_ae: FES excitations (scalars, may be traced: vmap over conditions); keys: (R,) keys.
         n: samples kept (static); fs: sampling rate [Hz]; dt: integration step [s] dividing 1/fs;
         burn: seconds simulated before the kept samples; variant: "full" / "simplified" / "no_muscle";
         u_h: descending drive (None: 0); n_buffer: delay-line size (static, :func:`simulate`).
@@ -97,7 +97,7 @@ def simulated_rates(params, drive: TremorDrive, e_af, e_ae, keys, *, n: int, fs:
 
     def one(key):
         me = drive_signal(key, drive, duration=T + 2.0 / fs)
-        inp = make_inputs(params.n_muscles, u_h=uh, e_af=e_af, e_ae=e_ae, M_e=me)
+        inp = make_inputs(params.n_muscles, u_h=uh, e_af=constant(e_af), e_ae=constant(e_ae), M_e=me)
         tr = simulate(params, inp, duration=T, dt=dt, variant=variant, save_every=se, n_buffer=n_buffer)
         return tr.omega[k0:k0 + n]
 
