@@ -25,8 +25,10 @@ from wristjax.inference.whittle_sim import inflation, simulated_autocovariance
 from test_whittle import passive_data  # noqa: E402  (the same Gaussian data as the linear tests)
 
 FS = 100.0
-#: one set of simulation options for every test here: one compiled problem structure serves them all
-SIM = dict(n_realisations=32, burn=1.0)
+#: one set of simulation options for the default tests here (one compiled problem structure serves them);
+#: the slow comparison with the linear spectrum needs more realisations (SIM_MC)
+SIM = dict(n_realisations=8, burn=1.0)
+SIM_MC = dict(n_realisations=32, burn=1.0)
 FREE = ["k_p", "b_p", "drive_f0", "drive_half_width", "drive_rms", "gyro_noise"]
 
 
@@ -54,7 +56,7 @@ def test_simulated_spectrum_of_the_passive_joint_is_its_linear_one(case):
     xt = np.array([truth[n] for n in FREE])
     lin = make_whittle_problem((t, x), p_true, segments=seg, free=FREE, variant="no_muscle")
     sim = make_whittle_problem((t, x), p_true, segments=seg, free=FREE, variant="no_muscle", spectrum="simulated",
-                               sim_options=SIM)
+                               sim_options=SIM_MC)
     c_lin = np.asarray(lin.autocov(xt)[0])[0]
     c_sim = np.asarray(sim.autocov(xt)[0])[0]
     assert abs(c_sim[0] / c_lin[0] - 1) < 0.15
@@ -82,8 +84,8 @@ def test_forward_mode_derivative_matches_central_differences(case):
 
 
 def test_fit_recovers_the_passive_joint_with_inflated_errors(case):
-    """A fit from the defaults with the simulated spectrum (R = 32) converges, covers the truth within
-    3 s.e. and reports the inflation 1 + 1/ρ (ρ = 32: the simulations are 32 times the data)."""
+    """A fit from the defaults with the simulated spectrum (R = 8) converges, covers the truth within
+    3 s.e. and reports the inflation 1 + 1/ρ (ρ = 8: the simulations are 8 times the data)."""
     t, x, seg, truth, p_true = case
     p0 = wj.default_params()
     with warnings.catch_warnings():
@@ -92,7 +94,7 @@ def test_fit_recovers_the_passive_joint_with_inflated_errors(case):
                              sim_options=SIM, progress=False)
     assert res.status == "converged"
     assert res.extra["spectrum"] == "simulated"
-    assert res.extra["covariance_inflation"] == pytest.approx(1 + 1 / 32)
+    assert res.extra["covariance_inflation"] == pytest.approx(1 + 1 / 8)
     assert "stability" not in res.extra
     dc = res.extra["derivative_check"]
     assert dc["ok"] and max(dc["rel_error"]) < 1e-3, dc
