@@ -8,11 +8,12 @@ random numbers, differentiable by forward mode).  Two questions, two parts:
   at u_c0 = 0.5 of C0; coverage seed 0's truth and drive) the forward-mode ∂log Ī/∂(k_p, b_p, F0) against
   central differences at relative steps 1e-2..1e-5, and the growth of the pathwise tangent dω(t)/dk_p of
   4 realisations over 14 s (with the divergence of a 1e-9 relative perturbation of k_p as its check).
+* ``dt``: the simulation step's effect on the rate and its band powers (dt = 0.5, 1 ms against 0.2 ms).
 * ``coverage``: does it remove the simplified model's F0 bias (linear spectrum: F0 80 %, mean rel. error
   −10 %)?  The 20 seeds of ``benchmarks/whittle_coverage.py`` (simplified), fitted with the simulated
   spectrum (R = 32, dt = 1 ms), side by side with the linear fits of ``whittle_coverage_rows.json``.
 
-Run: ``python benchmarks/simulated_spectrum_study.py [sensitivity|coverage|report] [n_seeds]`` (both parts
+Run: ``python benchmarks/simulated_spectrum_study.py [sensitivity|dt|coverage|report] [n_seeds]`` (every part
 and the report by default; coverage ≈ 15 min, sensitivity ≈ 6 min on the 2-core CPU).  Writes
 ``benchmarks/results/simulated_spectrum.{json,md}``.
 """
@@ -107,6 +108,36 @@ def sensitivity():
                                                             "x at the fit's start (defaults)"))
 
 
+def dt_check():
+    """The simulated spectrum's step: 16 realisations of 8 s (2 s burn-in, 6 s kept) at dt = 0.5 and 1 ms
+    against 0.2 ms with the same drive samples (defaults, drive 5 Hz / 0.3 Hz / 0.02 N·m), per model and
+    condition: the rms trajectory difference relative to the rate's rms, and Hann-window band powers."""
+    p0 = wj.default_params()
+    ea, ee = _c0_point(p0)
+    drv = wj.TremorDrive(5.0, 0.3, 0.02)
+    keys = jax.random.split(jax.random.PRNGKey(1), 16)
+    nb = _n_buffer(p0, 2e-4)
+    bands = [(1, 3), (3, 6), (6, 10), (10, 15)]
+    rows = []
+    for variant in ("full", "simplified"):
+        for cond, (a, b) in (("rest", (0.0, 0.0)), ("FES on", (ea, ee))):
+            def rates(dt, a=a, b=b, variant=variant):
+                return np.asarray(jax.jit(lambda k: simulated_rates(p0, drv, a, b, k, n=600, fs=100.0, dt=dt, burn=2.0,
+                                                                    variant=variant, n_buffer=nb))(keys))
+            ref = rates(2e-4)
+            ff = np.fft.rfftfreq(600, 0.01)
+            Pr = np.mean(np.abs(np.fft.rfft(ref * np.hanning(600), axis=1)) ** 2, 0)
+            for dt in (5e-4, 1e-3):
+                w = rates(dt)
+                P = np.mean(np.abs(np.fft.rfft(w * np.hanning(600), axis=1)) ** 2, 0)
+                rows.append(dict(variant=variant, condition=cond, dt_ms=dt * 1e3,
+                                 rel_traj=float(np.sqrt(np.mean((w - ref) ** 2) / np.mean(ref ** 2))),
+                                 band_ratio=[float(P[(ff >= lo) & (ff < hi)].sum() / Pr[(ff >= lo) & (ff < hi)].sum())
+                                             for lo, hi in bands]))
+                print(json.dumps(rows[-1]), flush=True)
+    _save("dt_check", rows)
+
+
 def coverage(n_seeds=20):
     p0 = wj.default_params()
     ea, ee = _c0_point(p0)
@@ -140,16 +171,27 @@ def report():
         for r in s["rows"]:
             lines.append(f"| {r['variant']} | {r['segment']} | {r['name']} | {r['ad_max']:.3g} | "
                          + " | ".join(f"{r['fd_max'][f'{h:g}']:.3g}" for h in STEPS) + " |")
+        dev = max(abs(d_ / a_ - 1) for r in s["tangent"]
+                  for a_, d_ in zip(r["max_tangent"], r["max_divergence_1e9"], strict=True))
         lines += ["", "Pathwise tangent max |dω/dk_p| [rad/s per N·m/rad] in 1 s windows starting at t (4 drive "
                   "realisations from the release equilibrium, no burn-in, every 2 s); the divergence of a 1e-9 "
                   "relative perturbation of k_p, per unit k_p, is within "
-                  f"{100 * max(abs(d_ / a_ - 1) for r in s['tangent'] for a_, d_ in zip(r['max_tangent'], r['max_divergence_1e9'])):.1f}"
+                  f"{100 * dev:.1f}"
                   " % of it in every window:", "",
                   "| model | condition | " + " | ".join(f"t = {t:g} s" for t in s["tangent"][0]["t_s"]) + " |",
                   "|---|---|" + "---|" * len(s["tangent"][0]["t_s"])]
         for r in s["tangent"]:
             lines.append(f"| {r['variant']} | {r['condition']} | " + " | ".join(f"{v:.3g}" for v in r["max_tangent"])
                          + " |")
+        lines.append("")
+    if "dt_check" in d:
+        lines += ["## Its step (dt)", "", "16 realisations of 8 s (6 s kept) at dt against 0.2 ms, same drive "
+                  "samples (defaults; drive 5 Hz / 0.3 Hz / 0.02 N·m): rms trajectory difference over the rate's rms, "
+                  "and the band powers' ratio (1-3 / 3-6 / 6-10 / 10-15 Hz):", "",
+                  "| model | condition | dt [ms] | trajectory | band power ratios |", "|---|---|---|---|---|"]
+        for r in d["dt_check"]:
+            lines.append(f"| {r['variant']} | {r['condition']} | {r['dt_ms']:g} | {r['rel_traj']:.2e} | "
+                         + " / ".join(f"{v:.4f}" for v in r["band_ratio"]) + " |")
         lines.append("")
     if "coverage_rows" in d:
         rows = d["coverage_rows"]
@@ -180,6 +222,8 @@ if __name__ == "__main__":
     what = sys.argv[1] if len(sys.argv) > 1 else "all"
     if what in ("sensitivity", "all"):
         sensitivity()
+    if what in ("dt", "all"):
+        dt_check()
     if what in ("coverage", "all"):
         coverage(int(sys.argv[2]) if len(sys.argv) > 2 else 20)
     report()

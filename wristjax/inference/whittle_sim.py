@@ -42,10 +42,10 @@ __all__ = ["SIM_DEFAULTS", "SPECTRA", "DERIVATIVE_TOL", "check_sim_options", "si
 SPECTRA = ("linear", "simulated")
 #: defaults of ``sim_options``: realisations per condition, integration step [s], seconds simulated before
 #: the recorded stretch (the data's own :data:`~wristjax.inference.whittle_fit.SKIP_S`), key seed.
-#: dt = 1 ms measured (scratch study of this session, 16 realisations of 8 s, defaults, drive 5 Hz / 0.3 Hz /
-#: 0.02 N·m, against 0.2 ms with the same drive samples): full model at rest 1.8 % of the rate's rms
-#: trajectory difference, band powers 1-3 / 3-6 / 6-10 / 10-15 Hz within 1.8 / 0.1 / 0.2 / 0.3 %; FES on and
-#: the simplified model within 1e-5.
+#: dt = 1 ms measured (``python benchmarks/simulated_spectrum_study.py dt``: 16 realisations of 8 s, defaults,
+#: drive 5 Hz / 0.3 Hz / 0.02 N·m, against 0.2 ms with the same drive samples): full model at rest 1.8 % of the
+#: rate's rms trajectory difference, band powers 1-3 / 3-6 / 6-10 / 10-15 Hz within 1.8 / 0.1 / 0.2 / 0.3 %;
+#: FES on and the simplified model within 1e-5.
 SIM_DEFAULTS = {"n_realisations": 32, "dt": 1e-3, "burn": 2.0, "seed": 0}
 
 
