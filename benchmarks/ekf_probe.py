@@ -50,12 +50,12 @@ def nll(kp, bp, F0s, f0, hw, rms, sg, variant="full"):
     drv = TremorDrive(f0, hw, rms)
     inp0 = make_inputs(p.n_muscles, e_af=EA, e_ae=EE, M_e=0.0)
     carry0, _ = _initial_carry(p, inp0, None, variant, NB)
-    st0, buf0, e0, _ = carry0
+    st0, buf0, _, _ = carry0
     y0 = {n: getattr(st0, n) for n in _CONT}
     _, delayed = _step_fn(p, inp0, DT, variant, NB, 0)
     n_line = NB + 2
-    Ad1, Qd1 = discretize(drv, DT)
-    Ad10, Qd10 = discretize(drv, DT * SUB)
+    Ad1, _ = discretize(drv, DT)  # the mean's 1 ms recursion
+    _, Qd10 = discretize(drv, DT * SUB)  # the noise of one 10 ms sample
     Pinf = stationary_covariance(drv)
     xm0, unravel = ravel_pytree((y0, buf0))
     nx = xm0.size

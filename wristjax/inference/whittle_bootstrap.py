@@ -1,11 +1,11 @@
 """Parametric bootstrap of a Whittle fit (``wristjax.fit_whittle(..., covariance="bootstrap")``).
 
 The sandwich, Fisher and Laplace errors describe the likelihood's local curvature.  On short segments
-around a narrow peak the Whittle estimator is not yet Gaussian: along the ridge where a stiffer, stronger
-wrist and a weaker drive trade off its spread is wider than the curvature says (simplified-model coverage
-study: F0 inside 2 sandwich s.e. in 80 % of 20 seeds, rms error 1.37 s.e.; Gaussian data with the model's
-own spectrum: rms errors 1.4-1.5 s.e.).  The parametric bootstrap (e.g. Sykulski et al., Biometrika 106
-(2019) 251, section 5) measures that spread directly:
+around a narrow peak the Whittle estimator need not be Gaussian yet: along the ridge where a stiffer,
+stronger wrist and a weaker drive trade off, its spread could be wider than the curvature says.  The
+parametric bootstrap measures that spread directly (measured in the simplified-model coverage study,
+``benchmarks/results/whittle_coverage_bootstrap.md``: it covers like the sandwich, 80-100 % on 20 seeds, so
+the sandwich is not too narrow there; the sandwich's own 60-seed coverage is 90-98 %):
 
 1. at the estimate x̂, each segment's autocovariance c(τ) (the fitted model's, linear or simulated) and
    the fitted gyroscope noise σ_g give its exact Gaussian law: Toeplitz covariance Γ = toeplitz(c[:N]) + σ_g² I;

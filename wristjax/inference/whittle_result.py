@@ -176,9 +176,8 @@ def _assumptions(prob, weight=None) -> list:
                    f"parameter value), each from the condition's release equilibrium, {so['burn']:g} s burn-in, "
                    f"dt {so['dt'] * 1e3:g} ms; the simulation's noise is in the errors (covariance x "
                    f"{sim_inflation(prob):.4f})")
-    for ci, c in enumerate(prob.conditions):
-        if getattr(prob, "spectrum", "linear") == "simulated":
-            break
+    linear = getattr(prob, "spectrum", "linear") != "simulated"
+    for ci, c in enumerate(prob.conditions if linear else []):
         out.append(f"condition e_af={c[0]:.4g}, e_ae={c[1]:.4g}: linearised about its solved equilibrium "
                    f"(variant {prob.variant}, u_h={prob.u_h if prob.u_h is not None else 0})")
         if weight is None or prob.variant != "full":
