@@ -16,9 +16,22 @@ from wristjax.backend import prepare_cpu_backend
 
 prepare_cpu_backend()  # before JAX starts its backend (wristjax.backend)
 
+import os  # noqa: E402
+import tempfile  # noqa: E402
+
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
+
+# One persistent compilation cache per test run, shared by the xdist workers (they compile many of the
+# same programs: the full model's map, curve and canonical simulation), empty at the start of every run
+# so the run's time does not depend on earlier runs.  The CLI tests call ``wristjax.cli.main`` in-process,
+# which would otherwise point the cache at the user's ~/.cache/wristjax/xla.
+_RUN = os.environ.get("PYTEST_XDIST_TESTRUNUID") or f"solo-{os.getpid()}"
+_CACHE = os.path.join(tempfile.gettempdir(), f"wristjax-test-xla-{_RUN}")
+os.environ["WRISTJAX_CACHE_DIR"] = _CACHE
+jax.config.update("jax_compilation_cache_dir", _CACHE)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402

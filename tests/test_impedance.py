@@ -67,6 +67,8 @@ def test_static_limit_equals_existing_stiffness(p3, coact, lin_full, lin_simp, v
     np.testing.assert_allclose(d["stiffness_muscle"][:, 1], k["k_c"], rtol=1e-5)  # continuous at 0
 
 
+@pytest.mark.slow  # ~70 s cold (its own linearisation, FD solve and 12-step harmonic balance programs); the
+# static limit away from the kink is checked in the default run by test_static_limit_equals_existing_stiffness
 def test_static_limit_at_the_taut_spindle_kink(p3, curve):
     """At u_c0 <= 0.05 the defaults put ECRB's spindle taut with its reflex firing while the other two
     rest exactly at the slack threshold l_if = 1 and the CE velocities at the force-velocity kink.
@@ -238,7 +240,7 @@ def test_statistical_reflex_is_continuous_across_the_spindle_threshold(p3):
     lo, hi = 0.04, 0.044
     a_lo, a_hi = at(lo)[0], at(hi)[0]
     assert abs(a_hi / a_lo - 1) > 0.03, (a_lo, a_hi)
-    for _ in range(48):  # keep the half that holds the jump
+    for _ in range(36):  # keep the half that holds the jump (0.004 / 2**36 = 5.8e-14)
         mid = 0.5 * (lo + hi)
         a_mid = at(mid)[0]
         if abs(a_mid - a_lo) > abs(a_hi - a_mid):

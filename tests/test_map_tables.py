@@ -61,10 +61,14 @@ def test_table_root_of_an_analytic_moment():
     np.testing.assert_allclose(np.asarray(d), 20.0, atol=1e-10)
 
 
+# one compiled program per path, shared by the default map and the random parameter sets below
+_SCAN21 = jax.jit(lambda p: wj.equilibrium_map(p, 21, method="scan"))
+_TABLES21 = jax.jit(lambda p: wj.equilibrium_map(p, 21))
+
+
 def test_tables_equal_the_scan_path_on_a_map():
     """Same statuses and the same numbers (<= 1e-10) as the reference scan path, 21² default map."""
-    a = wj.equilibrium_map(P, 21, method="scan")
-    b = wj.equilibrium_map(P, 21)
+    a, b = _SCAN21(P), _TABLES21(P)
     assert a.status_counts()["converged"] > 100
     _assert_same(a, b)
 
@@ -76,11 +80,9 @@ def test_tables_equal_the_scan_path_on_the_default_map():
 
 def test_tables_equal_the_scan_path_on_random_parameters():
     rng = np.random.default_rng(15)
-    fa = jax.jit(lambda p: wj.equilibrium_map(p, 11, method="scan"))
-    fb = jax.jit(lambda p: wj.equilibrium_map(p, 11))
     for _ in range(4):
         p = _random_params(rng)
-        _assert_same(fa(p), fb(p))
+        _assert_same(_SCAN21(p), _TABLES21(p))
 
 
 @pytest.mark.slow  # compiles the float32 scan path too (~14 s); the default float32 map is checked against

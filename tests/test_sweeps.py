@@ -53,8 +53,11 @@ def test_bad_override_value_named(tmp_path):
 
 
 def test_interrupt_and_resume(tmp_path):
-    spec = parse_sweep({"sweep": {"name": "t", "n": 5, "chunk_rows": 2}, "curve": {"n": 11},
-                        "overrides": {"k_rfs": 18.0}})
+    # the simplified model: the chunking, resume and outputs do not depend on the variant (the full
+    # model's map rows are checked in test_map_tables / test_equilibrium), and its programs compile in
+    # a few seconds instead of a minute
+    spec = parse_sweep({"sweep": {"name": "t", "n": 5, "chunk_rows": 2, "variant": "simplified"},
+                        "curve": {"n": 11}, "overrides": {"k_p": 0.1}})
     out = tmp_path / "sw"
     r1 = run_sweep(spec, out, max_chunks=2, quiet=True)
     assert not r1["complete"] and r1["computed"] == [0, 1]
@@ -70,7 +73,7 @@ def test_interrupt_and_resume(tmp_path):
     with np.load(out / "equilibrium_map.npz") as z:
         for k in ("e_af", "e_ae", "theta", "k_c", "k_total", "status", "residual"):
             assert z[k].shape == (5, 5), k
-        ref = wj.equilibrium_map(spec.params(), 5)
+        ref = wj.equilibrium_map(spec.params(), 5, variant="simplified")
         np.testing.assert_allclose(z["theta"], np.asarray(ref.theta), atol=1e-12)
         np.testing.assert_array_equal(z["status"], np.asarray(ref.status))
     rows = list(csv.reader(l for l in open(out / "zero_torque_curve.csv") if not l.startswith("#")))
@@ -83,6 +86,6 @@ def test_interrupt_and_resume(tmp_path):
     assert sum(s["status_counts"].values()) == 25
     # a changed definition does not reuse old chunks
     spec2 = parse_sweep({"sweep": {"name": "t", "n": 5, "chunk_rows": 2, "variant": "simplified"},
-                         "curve": {"n": 11}, "outputs": {"figures": False}})
+                         "curve": {"n": 11}, "overrides": {"k_p": 0.12}, "outputs": {"figures": False}})
     r3 = run_sweep(spec2, out, max_chunks=1, quiet=True)
     assert r3["computed"] == [0] and r3["skipped"] == []
