@@ -300,13 +300,14 @@ DEFAULT_MECHANISMS = (
 )
 
 
-def _resolve_overrides(params, ov, dt):
+def _resolve_overrides(params, ov):
     mp = params.muscles
     if isinstance(ov, dict):
         return ov
     table = {
         "gains_x2": dict(k_rfs=2 * np.asarray(mp.k_rfs), k_rfd=2 * np.asarray(mp.k_rfd)),
-        "delay_x1.5": dict(tau_d=np.round(1.5 * np.asarray(mp.tau_d) / dt) * dt),
+        # exactly 1.5 x (the delay line reads fractional delays; it was rounded to whole steps before)
+        "delay_x1.5": dict(tau_d=1.5 * np.asarray(mp.tau_d)),
         "eps0_div4": dict(eps0_se=np.asarray(mp.eps0_se) / 4),
         "eps0_div20": dict(eps0_se=np.asarray(mp.eps0_se) / 20),
         "stiff_noreflex": dict(eps0_se=np.asarray(mp.eps0_se) / 20, k_rfs=0.0, k_rfd=0.0),
@@ -337,7 +338,7 @@ def mechanism_study(params: Params, *, e_af: float = 0.2, amplitude: float = 0.2
     validate_params(params)
     plist, rows = [], []
     for label, ov, eaf, fr in mechanisms:
-        p = params.replace(**_resolve_overrides(params, ov, dt)) if ov else params
+        p = params.replace(**_resolve_overrides(params, ov)) if ov else params
         eaf = e_af if eaf is None else eaf
         fr = frequency if fr is None else fr
         ea, _, valid = _zero_torque_point_jit(p, jnp.asarray(eaf, jnp.result_type(p.joint.J)))
