@@ -17,6 +17,7 @@ from wristjax.backend import prepare_cpu_backend
 prepare_cpu_backend()  # before JAX starts its backend (wristjax.backend)
 
 import os  # noqa: E402
+import shutil  # noqa: E402
 import tempfile  # noqa: E402
 
 import jax  # noqa: E402
@@ -27,8 +28,11 @@ jax.config.update("jax_enable_x64", True)
 # same programs: the full model's map, curve and canonical simulation), empty at the start of every run
 # so the run's time does not depend on earlier runs.  The CLI tests call ``wristjax.cli.main`` in-process,
 # which would otherwise point the cache at the user's ~/.cache/wristjax/xla.
-_RUN = os.environ.get("PYTEST_XDIST_TESTRUNUID") or f"solo-{os.getpid()}"
-_CACHE = os.path.join(tempfile.gettempdir(), f"wristjax-test-xla-{_RUN}")
+# The controller (or a run without xdist) makes the folder before the workers start, they inherit it
+# through the environment, and the controller removes it when the session ends.
+if "PYTEST_XDIST_WORKER" not in os.environ and "WRISTJAX_TEST_CACHE" not in os.environ:
+    os.environ["WRISTJAX_TEST_CACHE"] = tempfile.mkdtemp(prefix="wristjax-test-xla-")
+_CACHE = os.environ["WRISTJAX_TEST_CACHE"]
 os.environ["WRISTJAX_CACHE_DIR"] = _CACHE
 jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
@@ -88,3 +92,9 @@ def theta_eq02(p3):
     th = brentq(lambda x: float(net(x)), -0.6, 0.0, xtol=1e-14, rtol=1e-14)
     assert abs(float(net(th))) < 1e-9
     return float(th)
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """The controller (not an xdist worker) removes the run's compilation cache."""
+    if not hasattr(session.config, "workerinput"):
+        shutil.rmtree(_CACHE, ignore_errors=True)
