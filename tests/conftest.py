@@ -12,30 +12,20 @@ with the 3-muscle defaults reuses the same compiled program.
 
 from __future__ import annotations
 
-from wristjax.backend import prepare_cpu_backend
+from wristjax.backend import prepare_cpu_backend, use_compilation_cache
 
 prepare_cpu_backend()  # before JAX starts its backend (wristjax.backend)
-
-import os  # noqa: E402
-import shutil  # noqa: E402
-import tempfile  # noqa: E402
 
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
-# One persistent compilation cache per test run, shared by the xdist workers (they compile many of the
-# same programs: the full model's map, curve and canonical simulation), empty at the start of every run
-# so the run's time does not depend on earlier runs.  The CLI tests call ``wristjax.cli.main`` in-process,
-# which would otherwise point the cache at the user's ~/.cache/wristjax/xla.
-# The controller (or a run without xdist) makes the folder before the workers start, they inherit it
-# through the environment, and the controller removes it when the session ends.
-if "PYTEST_XDIST_WORKER" not in os.environ and "WRISTJAX_TEST_CACHE" not in os.environ:
-    os.environ["WRISTJAX_TEST_CACHE"] = tempfile.mkdtemp(prefix="wristjax-test-xla-")
-_CACHE = os.environ["WRISTJAX_TEST_CACHE"]
-os.environ["WRISTJAX_CACHE_DIR"] = _CACHE
-jax.config.update("jax_compilation_cache_dir", _CACHE)
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+# The CLI's persistent XLA compilation cache (~/.cache/wristjax/xla, WRISTJAX_CACHE_DIR; "off" disables)
+# from the first test on, in every worker: the two workers share the programs they both compile, and a
+# later run on the same machine skips most compilation.  (Before, only the CLI tests, which call
+# wristjax.cli.main in-process, turned it on, part-way through each worker.)  A cold-cache measurement:
+# WRISTJAX_CACHE_DIR=$(mktemp -d) ./scripts/test
+use_compilation_cache()
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
@@ -93,8 +83,3 @@ def theta_eq02(p3):
     assert abs(float(net(th))) < 1e-9
     return float(th)
 
-
-def pytest_sessionfinish(session, exitstatus):
-    """The controller (not an xdist worker) removes the run's compilation cache."""
-    if not hasattr(session.config, "workerinput"):
-        shutil.rmtree(_CACHE, ignore_errors=True)

@@ -54,3 +54,17 @@ def test_concurrent_batched_lapack_calls_complete_under_the_guard():
     r = subprocess.run([sys.executable, "-c", CHILD, "16", "guard"], env=env, timeout=120,
                        capture_output=True, text=True)
     assert "done" in r.stdout, r.stderr[-2000:]
+
+
+def test_compilation_cache_folder_follows_the_environment(monkeypatch, tmp_path):
+    """WRISTJAX_CACHE_DIR names the persistent cache's folder, "off" (or empty) turns it off, and without
+    it the folder is ~/.cache/wristjax/xla (the CLI and the tests use this one function)."""
+    monkeypatch.setenv("WRISTJAX_CACHE_DIR", str(tmp_path / "xla"))
+    assert wj.backend.compilation_cache_dir() == str(tmp_path / "xla")
+    for off in ("off", "OFF", ""):
+        monkeypatch.setenv("WRISTJAX_CACHE_DIR", off)
+        assert wj.backend.compilation_cache_dir() is None
+        assert wj.backend.use_compilation_cache() is None
+    monkeypatch.delenv("WRISTJAX_CACHE_DIR")
+    monkeypatch.setenv("HOME", str(tmp_path))
+    assert wj.backend.compilation_cache_dir() == str(tmp_path / ".cache" / "wristjax" / "xla")

@@ -22,6 +22,12 @@ from benchmarks import reference_numpy as ref  # noqa: E402
 P = wj.default_params()
 N_MAP = 5  # levels 0, .25, .5, .75, 1: the four corners and low activation
 
+# The 21² map of any parameter set through the table path and the reference scan path: one compiled
+# program each, shared by this file's random-parameter test and tests/test_map_tables.py (the run's
+# compilation cache serves the second worker when the files run on different ones)
+MAP21 = jax.jit(lambda p: wj.equilibrium_map(p, 21))
+MAP21_SCAN = jax.jit(lambda p: wj.equilibrium_map(p, 21, method="scan"))
+
 
 @pytest.fixture(scope="module")
 def emap():
@@ -137,7 +143,7 @@ def _random_params(rng):
 def test_random_parameters_no_silent_failures():  # ~14 s quiet
     """Seeded random parameter sets: no NaN, and every 'converged' flag verified independently."""
     rng = np.random.default_rng(20260)
-    f = jax.jit(lambda p: wj.equilibrium_map(p, 3))
+    f = MAP21
     netf = jax.jit(jax.vmap(lambda p, th, ef, ee: net_moment_static(
         p, th, channel_to_muscles(p, jnp.stack([ef, ee])), jnp.zeros(3)), in_axes=(None, 0, 0, 0)))
     n_conv = 0

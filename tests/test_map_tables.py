@@ -15,7 +15,7 @@ import wristjax as wj  # noqa: E402
 from wristjax.statics.release import hermite, refine_grid, release_bracket, release_table_root, scan_grid  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_equilibrium import _random_params  # noqa: E402
+from test_equilibrium import MAP21, MAP21_SCAN, _random_params  # noqa: E402
 
 P = wj.default_params()
 _FIELDS = ("theta", "k_c", "k_total", "k_mtf", "k_mte", "M_mtf", "M_mte", "l_m", "F", "u_rf")
@@ -61,9 +61,9 @@ def test_table_root_of_an_analytic_moment():
     np.testing.assert_allclose(np.asarray(d), 20.0, atol=1e-10)
 
 
-# one compiled program per path, shared by the default map and the random parameter sets below
-_SCAN21 = jax.jit(lambda p: wj.equilibrium_map(p, 21, method="scan"))
-_TABLES21 = jax.jit(lambda p: wj.equilibrium_map(p, 21))
+# one compiled program per path (tests/test_equilibrium.py), shared by the default map and the random
+# parameter sets below
+_SCAN21, _TABLES21 = MAP21_SCAN, MAP21
 
 
 def test_tables_equal_the_scan_path_on_a_map():

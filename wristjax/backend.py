@@ -37,7 +37,7 @@ from __future__ import annotations
 import os
 import warnings
 
-__all__ = ["CPU_FLAG", "prepare_cpu_backend", "use_exact_cpu_fusions", "exact_cpu_fusions_enabled",
+__all__ = ["CPU_FLAG", "prepare_cpu_backend", "compilation_cache_dir", "use_compilation_cache", "use_exact_cpu_fusions", "exact_cpu_fusions_enabled",
            "avoid_lapack_pool_deadlock", "lapack_pool_deadlock_possible"]
 
 #: The XLA flag that disables the YNNPACK library fusion of the CPU backend.
@@ -129,3 +129,26 @@ def prepare_cpu_backend() -> bool:
     ok_flag = use_exact_cpu_fusions()
     ok_pool = avoid_lapack_pool_deadlock()
     return ok_flag and ok_pool
+
+
+def compilation_cache_dir() -> str | None:
+    """The persistent XLA compilation cache's folder: ``WRISTJAX_CACHE_DIR`` or ``~/.cache/wristjax/xla``;
+    None when ``WRISTJAX_CACHE_DIR`` is "off" (or empty)."""
+    from pathlib import Path  # noqa: PLC0415
+
+    cache = os.environ.get("WRISTJAX_CACHE_DIR", str(Path.home() / ".cache" / "wristjax" / "xla"))
+    return None if not cache or cache.lower() == "off" else cache
+
+
+def use_compilation_cache(min_compile_time_s: float = 0.5) -> str | None:
+    """Point JAX's persistent compilation cache at :func:`compilation_cache_dir` (a later process skips
+    the compilation of every program that took ``min_compile_time_s`` or more); returns the folder, or
+    None when the cache is off.  Global JAX configuration: the CLI and the tests call it, the library
+    never does on import."""
+    import jax  # noqa: PLC0415
+
+    cache = compilation_cache_dir()
+    if cache is not None:
+        jax.config.update("jax_compilation_cache_dir", cache)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_time_s))
+    return cache

@@ -11,13 +11,11 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import os
 import sys
-from pathlib import Path
 
 import jax
 
-from .backend import prepare_cpu_backend
+from .backend import prepare_cpu_backend, use_compilation_cache
 from .commands._common import PRE, add_shared_options, merge_shared
 from .progress import enable_console
 from .provenance import version
@@ -61,11 +59,7 @@ def main(argv=None) -> int:
         return 2
     if not args.float32:  # (x64 is off by default in a fresh process; in-process callers keep theirs)
         jax.config.update("jax_enable_x64", True)
-    cache = os.environ.get("WRISTJAX_CACHE_DIR", str(Path.home() / ".cache" / "wristjax" / "xla"))
-    if cache and cache.lower() != "off":
-        # persistent XLA compilation cache: a second run skips most compilation
-        jax.config.update("jax_compilation_cache_dir", cache)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    use_compilation_cache()  # persistent XLA compilation cache: a second run skips most compilation
     enable_console()
     try:
         return int(args.func(args) or 0)

@@ -228,8 +228,26 @@ def linearise(params: Params, e_af, e_ae, *, u_h=None, variant: str = "full", k_
                                           jnp.asarray(0.0 if k_c is None else k_c, dt))
     opts = tuple(sorted((eq_options or {}).items()))
     shape = e_af.shape
-    out = _linearise_flat(params, e_af.reshape(-1), e_ae.reshape(-1), uh, kc.reshape(-1), variant, opts)
-    return jax.tree.map(lambda v: v.reshape(shape + v.shape[1:]), out)
+    n = int(np.prod(shape, dtype=int))
+    nb = _batch_bucket(n)
+    out = _linearise_flat(params, *(_pad_to(v.reshape(-1), nb) for v in (e_af, e_ae)), uh, _pad_to(kc.reshape(-1), nb),
+                          variant, opts)
+    return jax.tree.map(lambda v: v[:n].reshape(shape + v.shape[1:]), out)
+
+
+def _batch_bucket(n: int) -> int:
+    """Batch size the compiled linearisation runs at for ``n`` points: the next power of two up to 64, then
+    the next multiple of 64, so calls of nearby sizes share one compiled program (the points are
+    independent; the padding repeats the last point and is dropped)."""
+    if n <= 1:
+        return n
+    return 1 << (n - 1).bit_length() if n <= 64 else -(-n // 64) * 64
+
+
+def _pad_to(v, nb):
+    """(n,) -> (nb,) by repeating the last entry."""
+    n = v.shape[0]
+    return v if nb == n else jnp.concatenate([v, jnp.broadcast_to(v[-1:], (nb - n,))])
 
 
 @partial(jax.jit, static_argnums=(5, 6))
