@@ -143,6 +143,13 @@ def test_delay_enters_as_exp_minus_s_tau(p3, coact):
         assert sv[-1] / sv[0] < 1e-10
 
 
+def test_linearise_batch_buckets():
+    """linearise runs n points at a bucketed batch size (padding dropped): powers of two to 64, then
+    multiples of 64; the 3-point fixture (run at 4) equals single-point calls below."""
+    from wristjax.linear.system import _batch_bucket
+    assert [_batch_bucket(n) for n in (0, 1, 2, 3, 5, 64, 65, 130)] == [0, 1, 2, 4, 8, 64, 128, 192]
+
+
 def test_vmapped_map_equals_single_points(p3, coact, lin_full):
     f = jnp.array([4.0, 9.0])
     H = L.frequency_response(lin_full, f)["theta"]

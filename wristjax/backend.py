@@ -37,8 +37,8 @@ from __future__ import annotations
 import os
 import warnings
 
-__all__ = ["CPU_FLAG", "prepare_cpu_backend", "compilation_cache_dir", "use_compilation_cache", "use_exact_cpu_fusions", "exact_cpu_fusions_enabled",
-           "avoid_lapack_pool_deadlock", "lapack_pool_deadlock_possible"]
+__all__ = ["CPU_FLAG", "prepare_cpu_backend", "compilation_cache_dir", "use_compilation_cache", "use_exact_cpu_fusions",
+           "exact_cpu_fusions_enabled", "avoid_lapack_pool_deadlock", "lapack_pool_deadlock_possible"]
 
 #: The XLA flag that disables the YNNPACK library fusion of the CPU backend.
 CPU_FLAG = "--xla_cpu_experimental_ynn_fusion_type="
