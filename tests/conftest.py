@@ -82,4 +82,3 @@ def theta_eq02(p3):
     th = brentq(lambda x: float(net(x)), -0.6, 0.0, xtol=1e-14, rtol=1e-14)
     assert abs(float(net(th))) < 1e-9
     return float(th)
-
