@@ -104,32 +104,28 @@ def _errors(m, ref, ok, ok_ref, ref_nm=None, m_nm=None):
 
 def part_batches() -> dict:
     p, maps, batch = _points()
-    res = {}
-    ref = {}
+    refmap = dict(maps, e_af=np.zeros_like(maps["e_af"]), e_ae=np.zeros_like(maps["e_ae"]))  # no-muscle reference
+    parts = (("maps/no_muscle", "no_muscle", refmap), ("maps/full", "full", maps),
+             ("maps/simplified", "simplified", maps), ("batch/full", "full", batch))
+    res, ref = {}, {}
     for dt in [DT_REF] + DTS:
-        row = {}
-        for name, pts, variants in (("maps", maps, ("no_muscle", "full", "simplified")),
-                                    ("batch", batch, ("full",))):
-            for v in variants:
-                if name == "maps" and v == "no_muscle":
-                    pts_v = dict(pts, e_af=np.zeros_like(pts["e_af"]), e_ae=np.zeros_like(pts["e_ae"]))
-                else:
-                    pts_v = pts
-                timed = name == "maps" and v == "full"
-                m, ok, first, run = _batch(p, v, pts_v, dt, timed=timed)
-                key = f"{name}/{v}"
-                if dt == DT_REF:
-                    ref[key] = (m, ok)
-                    continue
-                nm = (ref["maps/no_muscle"][0], row_nm) if name == "maps" and v != "no_muscle" else (None, None)
-                e = _errors(m, *ref[key][:1], ok, ref[key][1], nm[0], nm[1])
-                if timed:
-                    e.update(first_call_s=first, run_s=run)
-                row[key] = e
-                if key == "maps/no_muscle":
-                    row_nm = m
-                print(f"dt {dt * 1e3:g} ms {key}: {e}", flush=True)
-        if dt != DT_REF:
+        got, row = {}, {}
+        for key, v, pts in parts:
+            timed = key == "maps/full" and dt != DT_REF
+            m, ok, first, run = _batch(p, v, pts, dt, timed=timed)
+            got[key] = (m, ok)
+            if dt == DT_REF:
+                continue
+            att = key.startswith("maps/") and v != "no_muscle"  # attenuation against the same dt's reference
+            e = _errors(m, ref[key][0], ok, ref[key][1], ref["maps/no_muscle"][0] if att else None,
+                        got["maps/no_muscle"][0] if att else None)
+            if timed:
+                e.update(first_call_s=first, run_s=run)
+            row[key] = e
+            print(f"dt {dt * 1e3:g} ms {key}: {e}", flush=True)
+        if dt == DT_REF:
+            ref = got
+        else:
             res[f"{dt:g}"] = row
     return res
 

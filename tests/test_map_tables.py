@@ -61,14 +61,9 @@ def test_table_root_of_an_analytic_moment():
     np.testing.assert_allclose(np.asarray(d), 20.0, atol=1e-10)
 
 
-# one compiled program per path (tests/test_equilibrium.py), shared by the default map and the random
-# parameter sets below
-_SCAN21, _TABLES21 = MAP21_SCAN, MAP21
-
-
 def test_tables_equal_the_scan_path_on_a_map():
     """Same statuses and the same numbers (<= 1e-10) as the reference scan path, 21² default map."""
-    a, b = _SCAN21(P), _TABLES21(P)
+    a, b = MAP21_SCAN(P), MAP21(P)  # one compiled program per path (test_equilibrium)
     assert a.status_counts()["converged"] > 100
     _assert_same(a, b)
 
@@ -82,7 +77,7 @@ def test_tables_equal_the_scan_path_on_random_parameters():
     rng = np.random.default_rng(15)
     for _ in range(4):
         p = _random_params(rng)
-        _assert_same(_SCAN21(p), _TABLES21(p))
+        _assert_same(MAP21_SCAN(p), MAP21(p))
 
 
 @pytest.mark.slow  # compiles the float32 scan path too (~14 s); the default float32 map is checked against
