@@ -16,7 +16,10 @@ Workloads (full model: compliant tendon, spindles, delayed reflex):
   θ error against the same run at 0.2 ms.
 * ``fit``: the loss of ``make_problem`` (default step) and its gradient on a 10 s Fig. 3-type
   recording (tremor moment, FES pulse co-contraction from 5 s, noise 0.02 rad/s), free F0, b_p, k_p
-  and the drive; the recording is written once and read by both.
+  and the drive; the gradient both by reverse mode (``jax.value_and_grad``) and as the fit computes it,
+  forward mode (``res_jac``: residuals and their 7-column Jacobian, what Levenberg-Marquardt evaluates
+  each step, and ``grad_mode="forward"`` of the optax methods); the recording is written once and read
+  by both.
 * ``batch``: 1,024 trajectories × 2 s (e_af uniform in [0.05, 0.5], e_ae = 0.68 e_af, tremor moment
   0.2 N·m at 3-12 Hz), at the tremor study's default step (``DEFAULT_DT`` in both trees), sampled
   every 10 steps.
@@ -147,8 +150,15 @@ def w_fit() -> dict:
     fg = jax.jit(jax.value_and_grad(prob.loss))
     cl, rl, lv = _timed(fl, z, repeats=2)
     cg, rg, (_, g) = _timed(fg, z, repeats=2)
+
+    def fwd(z):  # what Levenberg-Marquardt evaluates each step: residuals and their Jacobian, forward mode
+        r, J = prob.res_jac(z)
+        return jnp.sum(r**2) / prob.n_eff, 2.0 * (J.T @ r) / prob.n_eff
+
+    cj, rj, (_, gj) = _timed(jax.jit(fwd), z, repeats=2)
     return dict(dt=prob.static["dt"], loss=float(lv), grad_norm=float(jnp.linalg.norm(g)), compile_loss_s=cl,
-                loss_s=rl, compile_grad_s=cg, grad_s=rg)
+                loss_s=rl, compile_grad_s=cg, grad_s=rg, compile_jac_s=cj, jac_s=rj,
+                grad_fwd_vs_rev=float(jnp.max(jnp.abs(gj - g)) / jnp.max(jnp.abs(g))))
 
 
 def w_batch() -> dict:
@@ -215,13 +225,15 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--old", required=True,
                     help="checkout of the baseline commit, e.g. made by `git worktree add --detach ../base 2a8fef0`")
+    ap.add_argument("--old-label", default="main 2a8fef0", help="what the baseline is, for the report")
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--only", nargs="*", default=None)
     a = ap.parse_args()
     if not REC.exists():
         make_recording()
-    names = a.only or ["peak", "step1", "step1024", "traj", "fit", "batch"]
+    names = list(a.only or ["peak", "step1", "step1024", "traj", "fit", "batch"])
     res = {n: dict(old=[], new=[]) for n in names}
+    res["_meta"] = dict(old_label=a.old_label)
     for n in names:
         rounds = 1 if n in ("peak", "fit", "batch") else a.rounds
         for _ in range(rounds):
@@ -244,7 +256,7 @@ def _med(rows, key):
 def write_md(res: dict) -> None:
     L = ["# Forward-simulation speed: this branch against today's main, same run (issue 15)", "",
          "Produced by `python -m benchmarks.bench_sim_speed` (protocol in its docstring); old = "
-         "`PYTHONPATH=<baseline checkout>` (main 2a8fef0), new = this checkout, alternated in fresh subprocesses. "
+         f"`PYTHONPATH=<baseline checkout>` ({res.get('_meta', {}).get('old_label', 'main 2a8fef0')}), new = this checkout, alternated in fresh subprocesses. "
          "2 shared CPU cores under load: ratios are the result, absolute times are not.", ""]
     if "peak" in res:
         L.append(f"CPU float64 peak (2,048² matmul, measured here): {_med(res['peak']['new'], 'gflops'):.1f} GFLOP/s.")
@@ -277,13 +289,18 @@ def write_md(res: dict) -> None:
     if "fit" in res:
         o, w = res["fit"]["old"], res["fit"]["new"]
         L += ["## 10 s fit loss and gradient (make_problem defaults)", "",
-              "| | dt [ms] | loss | loss [s] | loss+gradient [s] | compile loss / grad [s] |", "|---|---|---|---|---|---|"]
+              "| | dt [ms] | loss | loss [s] | loss + reverse gradient [s] | residuals + forward Jacobian "
+              "(the fit's step) [s] | compile loss / reverse / forward [s] |", "|---|---|---|---|---|---|---|"]
         for tag, rows in (("old", o), ("new", w)):
             r = rows[0]
             L.append(f"| {tag} | {r['dt'] * 1e3:g} | {r['loss']:.5f} | {r['loss_s']:.3g} | {r['grad_s']:.3g} | "
-                     f"{r['compile_loss_s']:.3g} / {r['compile_grad_s']:.3g} |")
-        L += ["", f"Speed-up: loss {o[0]['loss_s'] / w[0]['loss_s']:.2f}x, loss+gradient "
-              f"{o[0]['grad_s'] / w[0]['grad_s']:.2f}x.", ""]
+                     f"{r.get('jac_s', float('nan')):.3g} | {r['compile_loss_s']:.3g} / {r['compile_grad_s']:.3g}"
+                     f" / {r.get('compile_jac_s', float('nan')):.3g} |")
+        jo, jn = o[0].get("jac_s", float("nan")), w[0].get("jac_s", float("nan"))
+        L += ["", f"Speed-up new/old: loss {o[0]['loss_s'] / w[0]['loss_s']:.2f}x, loss + reverse gradient "
+              f"{o[0]['grad_s'] / w[0]['grad_s']:.2f}x, forward Jacobian {jo / jn:.2f}x; the fit's step (forward) "
+              f"new against the old loss + reverse gradient: {o[0]['grad_s'] / jn:.2f}x.  Forward and reverse "
+              f"gradients agree to {w[0].get('grad_fwd_vs_rev', float('nan')):.1e} (max relative).", ""]
     if "batch" in res:
         o, w = res["batch"]["old"], res["batch"]["new"]
         L += ["## Batch 1,024 × 2 s at the tremor study's default step", "",

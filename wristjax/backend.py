@@ -1,4 +1,4 @@
-"""Guards against two bugs of XLA's CPU backend in jax/jaxlib 0.10.x: :func:`prepare_cpu_backend`.
+"""Guards against two bugs of XLA's CPU backend in jax/jaxlib 0.10.x, and one speed setting: :func:`prepare_cpu_backend`.
 
 **1. Precision** (:func:`use_exact_cpu_fusions`).
 
@@ -27,6 +27,20 @@ trajectory unchanged within noise.  jax 0.9.2, which has no parallel LAPACK, ran
 1,198 s against 545 s for 0.10.2 with the guard (same machine, one process), so pinning it is not the fix.  A user who wants the full pool on a many-core
 machine sets ``PJRT_NPROC`` to the core count (the guard then leaves it alone) and accepts the risk.
 
+**3. Speed: small loops as one compiled function** (:func:`use_small_loop_kernels`).  XLA's CPU
+compiler runs every fusion of a ``while`` body as a separate kernel; one RK4 step of the full model is
+about 150 of them, so one trajectory (and a fit, which simulates one recording at a time) is bound by
+dispatching kernels, not by arithmetic.  XLA compiles a loop whose cost analysis touches fewer than
+``xla_cpu_small_while_loop_byte_threshold`` bytes (default 1,024) into ONE function instead
+(``SmallWhileLoopHoistingPass``).  :data:`SMALL_LOOP_BYTES` raises the threshold so that one
+trajectory's time loop, and a fit's, qualify while large batches and the maps (which the per-kernel
+runtime runs faster) do not; chosen from ``python -m benchmarks.small_loop_study``
+(``benchmarks/results/small_loop.md``, README "Speed of a trajectory").  Only speed changes: results
+agree with the per-kernel code to rounding (the study compares checksums).  Like the flag of 1 it is
+read from ``XLA_FLAGS`` when the backend starts (JAX's per-call ``compiler_options`` cannot set this map
+option); ``WRISTJAX_SMALL_LOOP_BYTES`` overrides the threshold (``off`` leaves XLA's default), and a
+``XLA_FLAGS`` that already sets ``--xla_backend_extra_options`` is left alone.
+
 The library does not change global configuration on import (as for ``jax_enable_x64``): the CLI,
 the tests, the notebooks and the benchmark scripts call :func:`prepare_cpu_backend`; a user
 script calls it first thing (or sets the environment variables).
@@ -37,7 +51,8 @@ from __future__ import annotations
 import os
 import warnings
 
-__all__ = ["CPU_FLAG", "prepare_cpu_backend", "compilation_cache_dir", "use_compilation_cache", "use_exact_cpu_fusions",
+__all__ = ["CPU_FLAG", "SMALL_LOOP_BYTES", "prepare_cpu_backend", "use_small_loop_kernels", "small_loop_flag",
+           "compilation_cache_dir", "use_compilation_cache", "use_exact_cpu_fusions",
            "exact_cpu_fusions_enabled", "avoid_lapack_pool_deadlock", "lapack_pool_deadlock_possible"]
 
 #: The XLA flag that disables the YNNPACK library fusion of the CPU backend.
@@ -121,13 +136,54 @@ def avoid_lapack_pool_deadlock() -> bool:
     return True
 
 
-def prepare_cpu_backend() -> bool:
-    """Both CPU guards (module docstring): :func:`use_exact_cpu_fusions` and :func:`avoid_lapack_pool_deadlock`.
+#: Loop-byte threshold of XLA's CPU small-loop kernels set by :func:`use_small_loop_kernels` (module docstring, 3).
+SMALL_LOOP_BYTES = 262144
+_SMALL_LOOP_OPTION = "xla_cpu_small_while_loop_byte_threshold"
+_EXTRA_OPTIONS = "xla_backend_extra_options"
 
-    Call first thing, before the first JAX computation; returns whether both are in force.
+
+def small_loop_flag(threshold: int = SMALL_LOOP_BYTES) -> str:
+    """The ``XLA_FLAGS`` entry that sets XLA's CPU small-loop threshold to ``threshold`` bytes."""
+    if not (isinstance(threshold, int) and threshold >= 0):
+        raise ValueError(f"threshold must be a number of bytes >= 0, got {threshold!r}")
+    return f"--{_EXTRA_OPTIONS}={_SMALL_LOOP_OPTION}={threshold}"
+
+
+def use_small_loop_kernels(threshold: int | None = None) -> int | None:
+    """Add :func:`small_loop_flag` to ``XLA_FLAGS`` (module docstring, 3); returns the threshold in force
+    (bytes), or None where XLA's default stays (``WRISTJAX_SMALL_LOOP_BYTES=off``, the backend already
+    started, or ``XLA_FLAGS`` already sets ``--xla_backend_extra_options``: the user's options are kept).
+
+    ``threshold``: bytes; default ``WRISTJAX_SMALL_LOOP_BYTES`` or :data:`SMALL_LOOP_BYTES`.  Speed only:
+    nothing is guarded, so no warning is given when it cannot be applied.
+    """
+    env = os.environ.get("WRISTJAX_SMALL_LOOP_BYTES", "").strip()
+    if threshold is None:
+        if env.lower() in ("off", "none"):
+            return None
+        try:
+            threshold = int(env) if env else SMALL_LOOP_BYTES
+        except ValueError:
+            raise ValueError(f"WRISTJAX_SMALL_LOOP_BYTES must be a number of bytes or 'off', got {env!r}") from None
+    flag = small_loop_flag(threshold)
+    flags = os.environ.get("XLA_FLAGS", "")
+    if _EXTRA_OPTIONS in flags:
+        return threshold if flag in flags.split() else None
+    if _backend_started():
+        return None
+    os.environ["XLA_FLAGS"] = (flags + " " + flag).strip()
+    return threshold
+
+
+def prepare_cpu_backend() -> bool:
+    """Both CPU guards (module docstring): :func:`use_exact_cpu_fusions` and :func:`avoid_lapack_pool_deadlock`,
+    and the speed setting :func:`use_small_loop_kernels`.
+
+    Call first thing, before the first JAX computation; returns whether both guards are in force.
     """
     ok_flag = use_exact_cpu_fusions()
     ok_pool = avoid_lapack_pool_deadlock()
+    use_small_loop_kernels()
     return ok_flag and ok_pool
 
 
