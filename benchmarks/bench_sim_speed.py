@@ -20,6 +20,8 @@ Workloads (full model: compliant tendon, spindles, delayed reflex):
   forward mode (``res_jac``: residuals and their 7-column Jacobian, what Levenberg-Marquardt evaluates
   each step, and ``grad_mode="forward"`` of the optax methods); the recording is written once and read
   by both.
+* ``fitfull`` (only with ``--only fitfull``): a complete default ``wristjax.fit(method="lm")`` of that
+  recording from F0 -15 %, b_p +25 %, k_p -20 %, wall time including compilation.
 * ``batch``: 1,024 trajectories × 2 s (e_af uniform in [0.05, 0.5], e_ae = 0.68 e_af, tremor moment
   0.2 N·m at 3-12 Hz), at the tremor study's default step (``DEFAULT_DT`` in both trees), sampled
   every 10 steps.
@@ -41,6 +43,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 REC = RESULTS / "sim_speed_recording.npz"
+#: the environment before this process set any XLA flag (make_recording calls prepare_cpu_backend): each
+#: tree's worker starts from it, so the baseline gets only what its own code sets
+_ENV0 = dict(os.environ)
 FREE = ["F0", "b_p", "k_p", "tremor_amplitude", "tremor_frequency", "tremor_phase", "bias"]
 
 
@@ -161,6 +166,25 @@ def w_fit() -> dict:
                 grad_fwd_vs_rev=float(jnp.max(jnp.abs(gj - g)) / jnp.max(jnp.abs(g))))
 
 
+def w_fitfull() -> dict:
+    """A complete default Levenberg-Marquardt fit (4 batched restarts, at most 50 steps, compile included)
+    of the 10 s recording from F0 -15 %, b_p +25 %, k_p -20 %."""
+    jax = _setup()
+    import jax.numpy as jnp
+
+    import wristjax as wj
+    from wristjax.data import load_recording
+    from wristjax.handles import ParamSpec, scale_params
+
+    rec = load_recording(REC)
+    p = wj.default_params()
+    p0 = scale_params(p, ParamSpec.from_labels(p, ["F0", "b_p", "k_p"]), jnp.log(jnp.array([0.85, 1.25, 0.8])))
+    t0 = time.perf_counter()
+    r = wj.fit(rec, p0, free=FREE, method="lm", progress=False)
+    return dict(wall_s=time.perf_counter() - t0, steps=int(r.n_steps), loss=float(r.loss), status=r.status,
+                estimates=dict(zip(r.names, map(float, r.estimates))), stderr=dict(zip(r.names, map(float, r.stderr))))
+
+
 def w_batch() -> dict:
     jax = _setup()
     import numpy as np
@@ -180,7 +204,7 @@ def w_batch() -> dict:
 
 
 WORKERS = dict(step1=lambda: w_step(1), step1024=lambda: w_step(1024), peak=w_peak, traj=w_traj, fit=w_fit,
-               batch=w_batch)
+               batch=w_batch, fitfull=w_fitfull)
 
 
 def make_recording() -> None:
@@ -207,7 +231,7 @@ def make_recording() -> None:
 
 
 def _spawn(tree: str, name: str) -> dict:
-    env = dict(os.environ, PYTHONPATH=tree)
+    env = dict(_ENV0, PYTHONPATH=tree)
     code = (f"import importlib.util, json; import wristjax; "
             f"assert wristjax.__file__.startswith({tree!r}), wristjax.__file__; "
             f"s = importlib.util.spec_from_file_location('bench_sim_speed', {str(Path(__file__).resolve())!r}); "
@@ -235,7 +259,7 @@ def main() -> None:
     res = {n: dict(old=[], new=[]) for n in names}
     res["_meta"] = dict(old_label=a.old_label)
     for n in names:
-        rounds = 1 if n in ("peak", "fit", "batch") else a.rounds
+        rounds = 1 if n in ("peak", "fit", "batch", "fitfull") else a.rounds
         for _ in range(rounds):
             for tag, tree in (("old", a.old), ("new", str(ROOT))):
                 r = _spawn(tree, n)
@@ -256,7 +280,8 @@ def _med(rows, key):
 def write_md(res: dict) -> None:
     L = ["# Forward-simulation speed: this branch against today's main, same run (issue 15)", "",
          "Produced by `python -m benchmarks.bench_sim_speed` (protocol in its docstring); old = "
-         f"`PYTHONPATH=<baseline checkout>` ({res.get('_meta', {}).get('old_label', 'main 2a8fef0')}), new = this checkout, alternated in fresh subprocesses. "
+         f"`PYTHONPATH=<baseline checkout>` ({res.get('_meta', {}).get('old_label', 'main 2a8fef0')}), "
+         "new = this checkout, alternated in fresh subprocesses. "
          "2 shared CPU cores under load: ratios are the result, absolute times are not.", ""]
     if "peak" in res:
         L.append(f"CPU float64 peak (2,048² matmul, measured here): {_med(res['peak']['new'], 'gflops'):.1f} GFLOP/s.")
@@ -275,8 +300,9 @@ def write_md(res: dict) -> None:
             g = fl / s / 1e9
             L.append(f"| {tag} | {s * 1e6:.3g} µs | {g:.3g} GFLOP/s | "
                      f"{(100 * g / peak) if peak else float('nan'):.2g} % | {_med(rows, 'compile_scan_s'):.3g} |")
-        L += ["", f"Flops per trajectory-step (XLA cost analysis of the new, unrolled step): {fl:.0f}; "
-              f"old step as counted by XLA (one stage of its stage loop): {o[0]['flops'] / o[0]['B']:.0f}. "
+        L += ["", f"Flops per trajectory-step as XLA's cost analysis counts them: new {fl:.0f}, old "
+              f"{o[0]['flops'] / o[0]['B']:.0f} (a step whose four RK4 stages run as a loop is counted as ONE "
+              f"stage: XLA counts a loop body once; an unrolled step of the same model counted 3,416). "
               f"Speed-up {so / sn:.2f}x.", ""]
     if "traj" in res:
         o, w = res["traj"]["old"], res["traj"]["new"]
@@ -301,6 +327,14 @@ def write_md(res: dict) -> None:
               f"{o[0]['grad_s'] / w[0]['grad_s']:.2f}x, forward Jacobian {jo / jn:.2f}x; the fit's step (forward) "
               f"new against the old loss + reverse gradient: {o[0]['grad_s'] / jn:.2f}x.  Forward and reverse "
               f"gradients agree to {w[0].get('grad_fwd_vs_rev', float('nan')):.1e} (max relative).", ""]
+    if "fitfull" in res:
+        o, w = res["fitfull"]["old"][0], res["fitfull"]["new"][0]
+        dev = max(abs(w["estimates"][k] - v) / max(abs(v), 1e-300) for k, v in o["estimates"].items())
+        L += ["## A complete default LM fit of the 10 s recording (`--only fitfull`)", "",
+              "| | wall [s], compile included | steps | loss | status |", "|---|---|---|---|---|"]
+        for tag, r in (("old", o), ("new", w)):
+            L.append(f"| {tag} | {r['wall_s']:.4g} | {r['steps']} | {r['loss']:.6g} | {r['status']} |")
+        L += ["", f"Speed-up {o['wall_s'] / w['wall_s']:.2f}x; estimates differ by at most {dev:.1e} (relative).", ""]
     if "batch" in res:
         o, w = res["batch"]["old"], res["batch"]["new"]
         L += ["## Batch 1,024 × 2 s at the tremor study's default step", "",

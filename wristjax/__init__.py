@@ -6,7 +6,7 @@ The library never changes JAX's global configuration: enable float64 yourself
 (``jax.config.update("jax_enable_x64", True)``) for solves and tests, and call
 :func:`prepare_cpu_backend` before the first computation on a CPU (a precision bug of XLA's
 CPU backend in batches of >= 4,096 and a deadlock of batched LAPACK calls in jaxlib 0.10-0.11,
-:mod:`wristjax.backend`).
+and the small-loop setting that makes one trajectory and a fit 2-5x faster; :mod:`wristjax.backend`).
 
 Layout (imports run downward only):
 

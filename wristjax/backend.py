@@ -1,4 +1,4 @@
-"""Guards against two bugs of XLA's CPU backend in jax/jaxlib 0.10.x, and one speed setting: :func:`prepare_cpu_backend`.
+"""Guards against two bugs of XLA's CPU backend in jax/jaxlib 0.10.x, and a speed setting: :func:`prepare_cpu_backend`.
 
 **1. Precision** (:func:`use_exact_cpu_fusions`).
 
