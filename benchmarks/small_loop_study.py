@@ -30,7 +30,6 @@ import os
 import statistics
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,17 +40,11 @@ WORKLOADS = ("traj",) + tuple(f"batch{b}" for b in BATCHES) + ("fit", "map")
 
 
 def _timed(fn, *args, repeats=3):
-    import jax
+    """(compile of the first call, best of ``repeats`` timed calls, output): ``time_jax`` without warm-up."""
+    from benchmarks._timing import time_jax
 
-    t0 = time.perf_counter()
-    out = jax.block_until_ready(fn(*args))
-    c = time.perf_counter() - t0
-    runs = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = jax.block_until_ready(fn(*args))
-        runs.append(time.perf_counter() - t0)
-    return c, min(runs), out
+    r = time_jax(fn, *args, repeats=repeats, warmup=0)
+    return r["compile_s"], min(r["runs"]), r["out"]
 
 
 def worker(name: str) -> dict:
