@@ -199,11 +199,12 @@ def test_impedance_gradient_matches_finite_differences(p3, coact):
         lin = L.linearise(p, ef, ee, variant="full")
         return jnp.abs(L.joint_impedance(lin, jnp.array([5.0]))["Z"][0])
 
-    g = jax.grad(mag, argnums=(0, 1))(1.0, 1.0)
+    g = jax.jit(jax.grad(mag, argnums=(0, 1)))(1.0, 1.0)
+    mag_c = jax.jit(mag)  # one compiled program for the four difference points (cold: 35 s instead of 44 s)
     h = 1e-5
     for i, gi in enumerate(g):
         e = np.eye(2)[i] * h
-        fd = (mag(1.0 + e[0], 1.0 + e[1]) - mag(1.0 - e[0], 1.0 - e[1])) / (2 * h)
+        fd = (mag_c(1.0 + e[0], 1.0 + e[1]) - mag_c(1.0 - e[0], 1.0 - e[1])) / (2 * h)
         assert abs(float(gi) - float(fd)) < 1e-5 * max(abs(float(fd)), 1e-3), (i, float(gi), float(fd))
 
 
