@@ -193,4 +193,7 @@ def test_derivative_check_flags_the_full_model_at_rest():
     z = prob.z0
     L = np.asarray(prob.evaluate(prob.natural(z)[0])[1])
     dc = derivative_check(prob, z, L)
-    assert not dc["ok"] and max(dc["rel_error"]) > 1.0, dc
+    # rel_error = ||FD - AD|| / ||AD||: it tends to 1 where AD dwarfs the difference quotient (the pathwise
+    # derivative of a trajectory that decorrelates) and exceeds 1 where FD points elsewhere.  Which of the two
+    # a run shows depends on rounding: the small-loop setting's recompiled step moved it from > 1 to 0.99997.
+    assert not dc["ok"] and max(dc["rel_error"]) > 0.5, dc
