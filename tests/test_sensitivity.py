@@ -296,7 +296,7 @@ def test_full_model_kc_sensitivity_matches_fd_and_equilibrium(params):
         dz[i] = h
         # hold the point's e_af (as zero_torque_sensitivity does) and re-solve e_ae
         f = jax.jit(lambda z: ws.c0_values(ws.scale_params(params, spec, z), jnp.asarray(base["e_af"][0]),
-                                           jnp.zeros(3))[0])
+                                           jnp.zeros(3), "full")[0])
         fd = (np.asarray(f(jnp.asarray(dz))) - np.asarray(f(jnp.asarray(-dz)))) / (2 * h)
         np.testing.assert_allclose(r.dy_dlogp[0, :, i], fd, rtol=1e-3, atol=1e-6)
 
