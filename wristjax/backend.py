@@ -34,7 +34,7 @@ dispatching kernels, not by arithmetic.  XLA compiles a loop whose cost analysis
 ``xla_cpu_small_while_loop_byte_threshold`` bytes (default 1,024) into ONE function instead
 (``SmallWhileLoopHoistingPass``).  :data:`SMALL_LOOP_BYTES` raises the threshold so that one
 trajectory's time loop, and a fit's forward-mode Jacobian, qualify (3x and 4.8x faster), while batches
-of 256 and more and the maps do not (unchanged); batches of 32-64 do qualify and run 10-30 % slower,
+of 256 and more and the maps do not (unchanged); a batch of 64 does qualify and runs 10-30 % slower,
 the price of the choice.  Chosen from ``python -m benchmarks.small_loop_study``
 (``benchmarks/results/small_loop*.md``, README "XLA CPU small loops").  Only speed changes: results
 agree with the per-kernel code to rounding (the study compares checksums).  Like the flag of 1 it is
