@@ -55,15 +55,10 @@ def gradient_cost(variant: str, duration: float, reverse: bool = True) -> dict:
     prob = make_problem(rec, _start(truth), free=FREE, drive0=dict(tremor_amplitude=0.07, tremor_frequency=5.3),
                         variant=variant)
     z = jnp.asarray(prob.z0)
-    n = prob.n_eff
     loss = jax.jit(prob.loss)
 
-    def fwd(z):
-        r, J = prob.res_jac(z)
-        return jnp.sum(r**2) / n, 2.0 * (J.T @ r) / n
-
     t_loss = time_jax(loss, z, repeats=3)
-    t_fwd = time_jax(jax.jit(fwd), z, repeats=3)
+    t_fwd = time_jax(jax.jit(prob.forward_value_and_grad), z, repeats=3)
     out = {"timings": {
         f"loss_{variant}_{duration:g}s": dict(compile_s=t_loss["compile_s"], run_s=t_loss["run_s"], repeats=3, n=1,
                                               per_item_s=t_loss["run_s"], note="one loss evaluation"),

@@ -156,11 +156,11 @@ def w_fit() -> dict:
     cl, rl, lv = _timed(fl, z, repeats=2)
     cg, rg, (_, g) = _timed(fg, z, repeats=2)
 
-    def fwd(z):  # what Levenberg-Marquardt evaluates each step: residuals and their Jacobian, forward mode
-        r, J = prob.res_jac(z)
-        return jnp.sum(r**2) / prob.n_eff, 2.0 * (J.T @ r) / prob.n_eff
-
-    cj, rj, (_, gj) = _timed(jax.jit(fwd), z, repeats=2)
+    # what Levenberg-Marquardt evaluates each step: residuals and their Jacobian, forward mode (res_jac, which
+    # both trees have; the gradient 2 J^T r / n_eff from it is checked where the tree defines it)
+    cj, rj, _ = _timed(jax.jit(prob.res_jac), z, repeats=2)
+    fvg = getattr(prob, "forward_value_and_grad", None)
+    gj = jax.jit(fvg)(z)[1] if fvg is not None else jnp.full_like(g, jnp.nan)
     return dict(dt=prob.static["dt"], loss=float(lv), grad_norm=float(jnp.linalg.norm(g)), compile_loss_s=cl,
                 loss_s=rl, compile_grad_s=cg, grad_s=rg, compile_jac_s=cj, jac_s=rj,
                 grad_fwd_vs_rev=float(jnp.max(jnp.abs(gj - g)) / jnp.max(jnp.abs(g))))

@@ -118,9 +118,9 @@ def test_loss_gradient_matches_finite_differences(simplified_fit):
     prob = simplified_fit["prob"]
     z0 = jnp.asarray(prob.z0)
     loss = jax.jit(prob.loss)
-    r, J = jax.jit(prob.res_jac)(z0)
-    g = np.asarray(2.0 * (J.T @ r) / prob.n_eff)
-    np.testing.assert_allclose(float(jnp.sum(r**2) / prob.n_eff), float(loss(z0)), rtol=1e-12)
+    val, g, _, _ = jax.jit(prob.forward_value_and_grad)(z0)
+    g = np.asarray(g)
+    np.testing.assert_allclose(float(val), float(loss(z0)), rtol=1e-12)
     h = 1e-5
     fd = np.array([(float(loss(z0.at[i].add(h))) - float(loss(z0.at[i].add(-h)))) / (2 * h)
                    for i in range(z0.shape[0])])
@@ -313,8 +313,7 @@ def test_adam_recovery_simplified(simplified_fit):
 def test_reverse_mode_gradient_equals_forward(simplified_fit):
     prob = simplified_fit["prob"]
     z0 = jnp.asarray(prob.z0)
-    r, J = jax.jit(prob.res_jac)(z0)
-    g_fwd = 2.0 * (J.T @ r) / prob.n_eff
+    _, g_fwd, _, _ = jax.jit(prob.forward_value_and_grad)(z0)
     g_rev = jax.jit(jax.grad(prob.loss))(z0)
     np.testing.assert_allclose(np.asarray(g_rev), np.asarray(g_fwd), rtol=1e-8, atol=1e-12)
 

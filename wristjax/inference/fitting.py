@@ -274,8 +274,7 @@ def _run_optax(prob: FitProblem, Z, n_steps, *, method, grad_mode, learning_rate
 
     def step(z, state, active):
         if grad_mode == "forward":
-            r, J = prob.res_jac(z)
-            val, g = jnp.sum(r**2) / n_eff, 2.0 * (J.T @ r) / n_eff
+            val, g, r, J = prob.forward_value_and_grad(z)
         else:
             (val, g), r, J = jax.value_and_grad(prob.loss)(z), jnp.zeros((K,), dtype), jnp.zeros((K, P), dtype)
         if method == "adam":

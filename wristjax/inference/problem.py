@@ -228,7 +228,8 @@ class FitProblem(FreeSpace):
 
     ``residuals(z)`` -> (K,) weighted residuals (K = R·2·N_max; masked entries 0);
     ``res_jac(z)`` -> (residuals, Jacobian (K, P)) by forward mode;
-    ``loss(z)`` = Σ r² / n_eff.  ``z`` is the unconstrained vector (P,).
+    ``loss(z)`` = Σ r² / n_eff; :meth:`forward_value_and_grad` gives the loss and its gradient from the
+    forward-mode Jacobian.  ``z`` is the unconstrained vector (P,).
     """
 
     spec: list
@@ -249,6 +250,12 @@ class FitProblem(FreeSpace):
         if key not in self._steps:
             self._steps[key] = build()
         return self._steps[key]
+
+    def forward_value_and_grad(self, z):
+        """(loss, gradient (P,), residuals (K,), Jacobian (K, P)) at z: the gradient 2 Jᵀr / n_eff from
+        :attr:`res_jac` (forward mode, P JVPs), what Levenberg-Marquardt and ``grad_mode="forward"`` use."""
+        r, J = self.res_jac(z)
+        return jnp.sum(r**2) / self.n_eff, 2.0 * (J.T @ r) / self.n_eff, r, J
 
     def unpack(self, z):
         """Unconstrained z -> (Params, drive dict of (R,) numpy arrays)."""
