@@ -23,11 +23,15 @@ import time
 
 import numpy as np
 
+# the environment before prepare_cpu_backend() adds its XLA flags: the baseline subprocess starts
+# from it, so an older checkout runs with its own backend settings, not this tree's
+_ENV0 = dict(os.environ)
+
 _BASE_SNIPPET = r"""
 import json, sys, time, jax
 jax.config.update("jax_enable_x64", True)
 import wristjax as wj
-wj.prepare_cpu_backend()
+getattr(wj, "prepare_cpu_backend", lambda: None)()  # older checkouts have none: their own defaults
 n, reps = int(sys.argv[1]), int(sys.argv[2])
 f = jax.jit(lambda p: wj.equilibrium_map(p, n))
 p = wj.default_params()
@@ -116,7 +120,7 @@ def run(quick: bool = True, baseline: str | None = None) -> dict:
         out["checks"][f"flops_{m}"] = fl
     out["notes"].append(f"peak: jit(x @ x) float64 {peak['n']}² best of 5 = {peak['best_s']:.4f} s, all threads")
     if baseline:
-        env = dict(os.environ, PYTHONPATH=baseline, WRISTJAX_CACHE_DIR="off")
+        env = dict(_ENV0, PYTHONPATH=baseline, WRISTJAX_CACHE_DIR="off")
         r = subprocess.run([sys.executable, "-c", _BASE_SNIPPET, str(n), str(reps)], env=env, capture_output=True,
                            text=True, check=True, cwd=baseline)
         base = json.loads(r.stdout.strip().splitlines()[-1])

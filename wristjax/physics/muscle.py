@@ -213,7 +213,7 @@ def _q_fibre(l_if, args):
             - passive_force(l_m, mp.pe_sh, mp.pe_xm))
 
 
-def steady_state(theta, e_a, u_h, mp, variant: str = "full", guess=None):
+def steady_state(theta, e_a, u_h, mp, variant: str = "full", guess=None, n_iter: int | None = None):
     """Steady state of one muscle at a fixed wrist angle (θ̇ = 0).
 
     Fibre (and intrafusal) lengths in force balance at zero velocity, a = e_m,
@@ -232,6 +232,8 @@ def steady_state(theta, e_a, u_h, mp, variant: str = "full", guess=None):
             solve).  With a guess the solve takes ``_LIF_ITERS_WARM`` Newton steps instead of
             ``_LIF_ITERS``; check ``residual`` (the solve is bracketed, so a poor guess costs
             accuracy, never a wrong bracket).
+        n_iter: optional static number of Newton steps instead of those defaults (for callers
+            whose guess is known to be close, e.g. the map's table-interpolated warm starts).
 
     Returns:
         dict with ``l_m``, ``l_if`` (the rest intrafusal length: 1 for a slack passive
@@ -263,9 +265,9 @@ def steady_state(theta, e_a, u_h, mp, variant: str = "full", guess=None):
         _, eps_g = _spindle_from_lif((x0 - phi) / (1.0 - phi), a_if, mp)
         lif0 = (x0 - phi * (1.0 + eps_g)) / (1.0 - phi)
         if guess is None:
-            l_if = root_scalar(_q_fibre, args, lif_lo, lif_hi, lif0, _LIF_ITERS, "newton")
+            l_if = root_scalar(_q_fibre, args, lif_lo, lif_hi, lif0, n_iter or _LIF_ITERS, "newton")
         else:
-            l_if = root_scalar(_q_fibre, args, lif_lo, lif_hi, guess, _LIF_ITERS_WARM, "newton")
+            l_if = root_scalar(_q_fibre, args, lif_lo, lif_hi, guess, n_iter or _LIF_ITERS_WARM, "newton")
         l_m, eps_if = _spindle_from_lif(l_if, a_if, mp)
         # A slack muscle (the fibre pulls nothing: a f_l + F_pe = 0) balances for every
         # l_m >= l_rigid; the residual is flat there, so the implicit-function rule of the

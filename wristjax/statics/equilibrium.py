@@ -70,6 +70,7 @@ __all__ = [
 ]
 
 _REDO_DIV = 32  # the map redoes up to N // _REDO_DIV + 8 points by the reference polish (see map_rows)
+_MAP_WARM_ITERS = 2  # Newton steps of the map's warm muscle solves (table-interpolated starts; 1 is not enough)
 _PER_MUSCLE = ("l_m", "l_if", "a", "eps_if", "u_rf", "eps_t", "F", "moment", "r")
 
 
@@ -166,8 +167,7 @@ def finish_rows(params, theta, at_limit, flex, multiple, k, opts: StaticOptions)
     ss = k["ss"]
     # |net moment| plus the moment equivalent of every muscle's own force-balance error, so that a
     # muscle solve that did not converge cannot hide behind a small net moment
-    residual = lax.stop_gradient(jnp.abs(k["net"]) + jnp.sum(jnp.abs(ss["residual"] * params.muscles.F0 * ss["r"]),
-                                                             -1))
+    residual = lax.stop_gradient(jnp.abs(k["net"]) + k["muscle_error"])
     finite = jnp.isfinite(theta) & jnp.isfinite(residual) & jnp.isfinite(k["k_total"])
     stable = k["k_total"] > 0.0
     tol = default_tol(dtype_of(params)) if opts.tol is None else opts.tol
@@ -297,20 +297,25 @@ def map_rows(params, ef_idx, ee_idx, levels, u_h, M_e, opts):
     jp = params.joint
     dt = dtype_of(params)
     fine = refine_grid(scan_grid(params, opts.n_scan), m)
-    T, W, dT, dW = lax.optimization_barrier(cst(_muscle_tables(params, levels, fine, u_h, opts.variant, slopes=True)))
+    T, W, dT, dW = cst(_muscle_tables(params, levels, fine, u_h, opts.variant, slopes=True))
     base, dbase = jax.jvp(lambda th: -passive_moment(th, 0.0, jp) + gravity_moment(th, jp), (fine,),
                           (jnp.ones_like(fine),))
     ch = np.asarray(params.muscles.channels)
-    onehot = jnp.asarray(np.stack([ch == 0, ch == 1]).astype(np.dtype(dt)))  # (2, M)
-    Tc, dTc = (jnp.einsum("cm,mlg->clg", onehot, X, precision=lax.Precision.HIGHEST) for X in (T, dT))
-    Tc, dTc = lax.optimization_barrier((Tc, dTc))
+    # per channel: Σ of its muscles' tables, the joint's own moment added to channel 0.  Both go
+    # through one dot because XLA CPU drops optimization barriers and fused the joint moment (and
+    # its cos and expm1) into every consumer of the (L², G) table below, recomputing it per element:
+    # the table roots cost 9x more (measured); a dot's output is materialised.
+    L0 = levels.shape[0]
+    onehot = jnp.asarray(np.stack([np.append(ch == 0, True), np.append(ch == 1, False)]).astype(np.dtype(dt)))
+    Tc, dTc = (jnp.einsum("cm,mlg->clg", onehot, jnp.concatenate([X, jnp.broadcast_to(b, (1, L0) + b.shape)]),
+                          precision=lax.Precision.HIGHEST) for X, b in ((T, base), (dT, dbase)))
     rm = jnp.arange(len(ch))
     limits = (jp.theta_min, jp.theta_max)
 
     def table_row(i, k):
         idx = jnp.where(jnp.asarray(ch == 0), i, k)  # (M,) level index of each muscle
-        mf = cst(Tc[0, i] + Tc[1, k] + base + M_e)
-        dmf = cst(dTc[0, i] + dTc[1, k] + dbase)
+        mf = cst(Tc[0, i] + Tc[1, k] + M_e)
+        dmf = cst(dTc[0, i] + dTc[1, k])
         return mf, dmf, idx
 
     def table_root(mf, dmf):
@@ -321,8 +326,8 @@ def map_rows(params, ef_idx, ee_idx, levels, u_h, M_e, opts):
         # every level pair at once from the dense (L, L, G) table (XLA CPU runs the per-point root on
         # gathered table rows ~8x slower than on this broadcast), then each point's pair picked out
         G = fine.shape[0]
-        MF = cst((Tc[0][:, None, :] + Tc[1][None, :, :] + base + M_e).reshape(L * L, G))
-        dMF = cst((dTc[0][:, None, :] + dTc[1][None, :, :] + dbase).reshape(L * L, G))
+        MF = cst((Tc[0][:, None, :] + Tc[1][None, :, :] + M_e).reshape(L * L, G))
+        dMF = cst((dTc[0][:, None, :] + dTc[1][None, :, :]).reshape(L * L, G))
         sol = jax.tree.map(lambda v: v[ef_idx * L + ee_idx], jax.vmap(table_root)(MF, dMF))
     else:
         sol = jax.vmap(lambda i, k: table_root(*table_row(i, k)[:2]))(ef_idx, ee_idx)
@@ -336,7 +341,8 @@ def map_rows(params, ef_idx, ee_idx, levels, u_h, M_e, opts):
     sol = dict(sol, e_a=e_a, guess=guess0)
     e_a, x_h, at_limit, lim = sol["e_a"], sol["x"], sol["at_limit"], sol["lim"]
     # one exact Newton step on the net moment (muscles solved at the table root)
-    ss, dss, net, dnet = settled_slope(cst(params), x_h, e_a, cst(u_h), cst(M_e), opts.variant, sol["guess"])
+    ss, dss, net, dnet = settled_slope(cst(params), x_h, e_a, cst(u_h), cst(M_e), opts.variant, sol["guess"],
+                                       _MAP_WARM_ITERS)
     xn = x_h - net / jnp.where(dnet != 0.0, dnet, -1.0)
     ok = ((dnet < 0.0) & (xn >= sol["lo"]) & (xn <= sol["hi"]) & jnp.isfinite(xn)) | (net == 0.0)
     x1 = jnp.where(at_limit, lim, jnp.where(net != 0.0, xn, x_h))
@@ -344,7 +350,8 @@ def map_rows(params, ef_idx, ee_idx, levels, u_h, M_e, opts):
     f = NET_MOMENT[opts.variant]
     theta = jax.vmap(lambda x, e: implicit_root(f, x, (params, e, u_h, M_e)))(cst(x1), e_a)
     theta = jnp.where(at_limit, cst(lim), theta)
-    k = point_stiffness(params, theta, e_a, u_h, M_e, opts.variant, opts.stiffness_method, opts.fd_step, guess)
+    k = point_stiffness(params, theta, e_a, u_h, M_e, opts.variant, opts.stiffness_method, opts.fd_step, guess,
+                        _MAP_WARM_ITERS)
     rows = finish_rows(params, theta, at_limit, sol["flex"], sol["multiple"], k, opts)
     # the points the one Newton step cannot vouch for: redone by the reference path
     k2 = cst(k["net"] / jnp.where(k["k_total"] != 0.0, k["k_total"], 1.0))  # next Newton correction [rad]

@@ -15,6 +15,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 
 from ..model import VARIANTS, channel_to_muscles, check_variant, muscle_steady_states
 from ..physics.geometry import moment_arm_slope
@@ -22,45 +23,59 @@ from ..physics.joint import gravity_moment, passive_moment
 from ..physics.muscle import steady_state
 from .arguments import check_excitation, check_params, dtype_of, u_h_vector
 
-__all__ = ["net_terms", "settled_muscles", "settled_slope", "moment_slopes", "point_stiffness", "stiffness"]
+__all__ = ["muscle_sums", "net_terms", "settled_muscles", "settled_slope", "moment_slopes", "point_stiffness", "stiffness"]
+
+
+def muscle_sums(params, x):
+    """Sums over the muscle axis of ``x`` (..., M): (..., 3) = (all muscles, flexors, extensors).
+
+    One dot product, not three reductions: under ``vmap`` over many points XLA's CPU fusion
+    otherwise copies the whole settled-muscle computation (≈ 500 ops per muscle) into every
+    reduction that consumes it; a dot's operand is computed once (the 101² map: measured).
+    """
+    roles = np.array([r == "flexor" for r in params.muscles.roles])
+    w = np.stack([np.ones(roles.shape, bool), roles, ~roles], 1).astype(np.dtype(x.dtype))
+    return jnp.einsum("...m,mk->...k", x, jnp.asarray(w), precision=lax.Precision.HIGHEST)
 
 
 def net_terms(params, theta, ss, M_e):
     """Net static moment [N·m] at θ from the settled muscles ``ss``: Σ F r - M_p(θ, 0) + M_g + M_e."""
     jp = params.joint
-    return jnp.sum(ss["moment"], -1) - passive_moment(theta, 0.0, jp) + gravity_moment(theta, jp) + M_e
+    return muscle_sums(params, ss["moment"])[..., 0] - passive_moment(theta, 0.0, jp) + gravity_moment(theta, jp) + M_e
 
 
-def settled_muscles(params, theta, e_a, u_h, variant, guess=None):
+def settled_muscles(params, theta, e_a, u_h, variant, guess=None, n_iter=None):
     """Steady states of every muscle at θ: :func:`wristjax.model.muscle_steady_states` for a scalar θ;
     for a batch θ (N,) with ``e_a`` (N, M) and ``guess`` (N, M) or None, the same steady states laid
     out muscle-outer (one vmap over the muscles around one over the points: the points are the
-    vectorised minor axis, 2-3× faster on a CPU than points-outer), returned as dict of (N, M)."""
+    vectorised minor axis, 2-3× faster on a CPU than points-outer), returned as dict of (N, M).
+    ``n_iter``: batched path only, the Newton steps of each solve (:func:`steady_state`)."""
     if jnp.ndim(theta) == 0:
         return muscle_steady_states(params, theta, e_a, u_h, variant, guess)
 
     def one_muscle(e, u, mp, g):
         if g is None:
-            return jax.vmap(lambda t, ee: steady_state(t, ee, u, mp, variant))(theta, e)
-        return jax.vmap(lambda t, ee, gg: steady_state(t, ee, u, mp, variant, gg))(theta, e, g)
+            return jax.vmap(lambda t, ee: steady_state(t, ee, u, mp, variant, None, n_iter))(theta, e)
+        return jax.vmap(lambda t, ee, gg: steady_state(t, ee, u, mp, variant, gg, n_iter))(theta, e, g)
 
     out = jax.vmap(one_muscle, in_axes=(1, 0, 0, None if guess is None else 1))(e_a, u_h, params.muscles, guess)
     return {k: jnp.moveaxis(v, 0, -1) for k, v in out.items()}
 
 
-def settled_slope(params, theta, e_a, u_h, M_e, variant, guess=None):
+def settled_slope(params, theta, e_a, u_h, M_e, variant, guess=None, n_iter=None):
     """Steady states at θ and their total θ-derivatives (one jvp), plus net moment and its slope.
 
     ``theta`` scalar with ``e_a`` (M,), or a batch: ``theta`` (N,), ``e_a`` (N, M) (each point's
     derivative along its own θ; see :func:`settled_muscles`).  ``guess``: optional (M,) (or (N, M))
-    warm start for the muscles' solves (their ``x_warm`` at a nearby θ).
+    warm start for the muscles' solves (their ``x_warm`` at a nearby θ); ``n_iter``: see
+    :func:`settled_muscles`.
 
     Returns:
         (ss dict of (M,) or (N, M), dss (their d/dθ), net [N·m], dnet [N·m/rad]).
     """
 
     def fn(th):
-        ss = settled_muscles(params, th, e_a, u_h, variant, guess)
+        ss = settled_muscles(params, th, e_a, u_h, variant, guess, n_iter)
         return ss, net_terms(params, th, ss, M_e)
 
     (ss, net), (dss, dnet) = jax.jvp(fn, (theta,), (jnp.ones_like(theta),))
@@ -79,27 +94,30 @@ def moment_slopes(params, theta, e_a, u_h, M_e, variant, method, fd_step, dss, d
     return (ssp["moment"] - ssm["moment"]) / h2, (ssp["F"] - ssm["F"]) / h2, dnet
 
 
-def point_stiffness(params, theta, e_a, u_h, M_e=0.0, variant="full", method="implicit", fd_step=1e-4, guess=None):
+def point_stiffness(params, theta, e_a, u_h, M_e=0.0, variant="full", method="implicit", fd_step=1e-4, guess=None,
+                    n_iter=None):
     """Stiffnesses at one angle θ [rad] and per-muscle excitation ``e_a`` (M,) (vmap it), or at a batch
-    θ (N,), ``e_a`` (N, M), ``guess`` (N, M) or None (:func:`settled_muscles`: the fields gain the
-    leading (N,)).
+    θ (N,), ``e_a`` (N, M), ``guess`` (N, M) or None, ``n_iter`` (:func:`settled_muscles`: the fields
+    gain the leading (N,)).
 
     Returns:
         dict: ``ss`` (the settled muscles, dict of (M,)), ``net`` [N·m], ``k_i`` (M,),
         ``k_mtf``, ``k_mte``, ``k_c = k_mtf + k_mte`` (muscles), ``k_total`` (joint: k_c + dM_p/dθ
         - dM_g/dθ), ``k_naive`` = Σ k_mt,i r_i² (omits -F dr/dθ), ``M_mtf``, ``M_mte`` [N·m]
-        (flexor moment, extensor moment magnitude), all [N·m/rad] unless stated.  Differentiable
-        in every argument (implicit differentiation through the solves).
+        (flexor moment, extensor moment magnitude), ``muscle_error`` [N·m] (Σ |force-balance
+        residual| F0 |r| of the muscle solves, not differentiated), all [N·m/rad] unless stated.
+        Differentiable in every argument (implicit differentiation through the solves).
     """
-    ss, dss, net, dnet = settled_slope(params, theta, e_a, u_h, M_e, variant, guess)
+    ss, dss, net, dnet = settled_slope(params, theta, e_a, u_h, M_e, variant, guess, n_iter)
     dmom, dF, dnet = moment_slopes(params, theta, e_a, u_h, M_e, variant, method, fd_step, dss, dnet)
-    roles = np.array([r == "flexor" for r in params.muscles.roles])
     k_i = -dmom
-    k_mtf = jnp.sum(jnp.where(roles, k_i, 0.0), -1)
-    k_mte = jnp.sum(jnp.where(roles, 0.0, k_i), -1)
+    # every per-muscle sum in one dot (muscle_sums); the last row is each muscle's force-balance
+    # error as a moment, |residual| F0 |r| [N·m] (the equilibrium rows add it to |net|)
+    err = lax.stop_gradient(jnp.abs(ss["residual"] * params.muscles.F0 * ss["r"]))
+    S = muscle_sums(params, jnp.stack([ss["moment"], k_i, -dF * ss["r"], err], -2))  # (..., 4, 3)
+    k_mtf, k_mte = S[..., 1, 1], S[..., 1, 2]
     return dict(ss=ss, net=net, k_i=k_i, k_mtf=k_mtf, k_mte=k_mte, k_c=k_mtf + k_mte, k_total=-dnet,
-                k_naive=jnp.sum(-dF * ss["r"], -1), M_mtf=jnp.sum(jnp.where(roles, ss["moment"], 0.0), -1),
-                M_mte=-jnp.sum(jnp.where(roles, 0.0, ss["moment"]), -1))
+                k_naive=S[..., 2, 0], M_mtf=S[..., 0, 1], M_mte=-S[..., 0, 2], muscle_error=S[..., 3, 0])
 
 
 @partial(jax.jit, static_argnums=(6, 7, 8))
