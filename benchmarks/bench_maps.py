@@ -68,6 +68,12 @@ def _flops(compiled) -> dict:
                 hlo_transcendentals=mine["transcendentals"], unknown_trip_loops=mine["unknown_trip_loops"])
 
 
+def _commit(tree: str) -> str:
+    """The short commit of a checkout (the results name it, not the machine's path)."""
+    r = subprocess.run(["git", "-C", tree, "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
+    return r.stdout.strip() or "an unnamed tree"
+
+
 def run(quick: bool = True, baseline: str | None = None) -> dict:
     import jax
 
@@ -133,8 +139,8 @@ def run(quick: bool = True, baseline: str | None = None) -> dict:
         bmed = float(np.median(base["runs"]))
         out["timings"][f"map_{n}x{n}_baseline"] = dict(run_s=bmed, runs=base["runs"], repeats=reps, n=n * n,
                                                        per_item_s=bmed / (n * n), first_call_s=base["first_s"],
-                                                       note=f"PYTHONPATH={baseline}, subprocess between the "
-                                                            "in-process table-map timings")
+                                                       note=f"PYTHONPATH=<checkout of {_commit(baseline)}>, subprocess "
+                                                            "between the in-process table-map timings")
         out["ratios"][f"map_{n}_tables_vs_baseline"] = bmed / tab
     # SciPy baseline on a subset
     r = b

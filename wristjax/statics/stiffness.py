@@ -23,7 +23,8 @@ from ..physics.joint import gravity_moment, passive_moment
 from ..physics.muscle import steady_state
 from .arguments import check_excitation, check_params, dtype_of, u_h_vector
 
-__all__ = ["muscle_sums", "net_terms", "settled_muscles", "settled_slope", "moment_slopes", "point_stiffness", "stiffness"]
+__all__ = ["muscle_sums", "net_terms", "settled_muscles", "settled_slope", "moment_slopes", "point_stiffness",
+           "stiffness"]
 
 
 def muscle_sums(params, x):
