@@ -20,6 +20,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 
 from .physics.activation import activation_rate, natural_excitation_rate, total_excitation
 from .physics.curves import force_length, force_velocity, passive_force, tendon_force, v_max
@@ -36,7 +37,7 @@ from .physics.muscle import (
 )
 
 __all__ = ["VARIANTS", "MUSCLE_VARIANTS", "SIMULATE_VARIANTS", "State", "muscle_rates", "state_rates",
-           "net_moment_static", "check_variant"]
+           "net_moment_static", "check_variant", "muscle_sums"]
 
 #: the model variants built from the physics pieces (every static and dynamic computation accepts these)
 VARIANTS = ("full", "simplified", "no_muscle")
@@ -133,12 +134,23 @@ def muscle_rates(params, theta, omega, e_n, a, l_m, l_if, a_if, u_h, e_a, u_rf_d
     return f(params.muscles, theta, omega, e_n, a, l_m, l_if, a_if, u_h, e_a, u_rf_del, variant)
 
 
-def flexor_extensor_moments(params, moments):
-    """(M_mtf, M_mte) [N·m] from signed per-muscle moments: flexors' sum and -extensors' sum."""
+def muscle_sums(params, x):
+    """Sums over the muscle axis of ``x`` (..., M): (..., 3) = (all muscles, flexors, extensors).
+
+    One dot product, not three reductions: under ``vmap`` over many points XLA's CPU fusion
+    otherwise copies the whole per-muscle computation into every reduction that consumes it (≈ 500
+    ops per muscle, four times, in the settled muscles of the 101² map); a dot's operand is computed
+    once (measured: README, "Equilibrium and stiffness maps").
+    """
     roles = np.array([r == "flexor" for r in params.muscles.roles])
-    fl = jnp.sum(jnp.where(roles, moments, 0.0), axis=-1)
-    ex = -jnp.sum(jnp.where(roles, 0.0, moments), axis=-1)
-    return fl, ex
+    w = np.stack([np.ones(roles.shape, bool), roles, ~roles], 1).astype(np.dtype(x.dtype))
+    return jnp.einsum("...m,mk->...k", x, jnp.asarray(w), precision=lax.Precision.HIGHEST)
+
+
+def flexor_extensor_moments(params, moments):
+    """(M_mtf, M_mte) [N·m] from signed per-muscle moments (..., M): flexors' sum and -extensors' sum."""
+    S = muscle_sums(params, moments)
+    return S[..., 1], -S[..., 2]
 
 
 def state_rates(params, y, u_h, e_a, M_e, u_rf_del, variant="full"):

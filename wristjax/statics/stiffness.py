@@ -17,26 +17,13 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from ..model import VARIANTS, channel_to_muscles, check_variant, muscle_steady_states
+from ..model import VARIANTS, channel_to_muscles, check_variant, muscle_steady_states, muscle_sums
 from ..physics.geometry import moment_arm_slope
 from ..physics.joint import gravity_moment, passive_moment
 from ..physics.muscle import steady_state
 from .arguments import check_excitation, check_params, dtype_of, u_h_vector
 
-__all__ = ["muscle_sums", "net_terms", "settled_muscles", "settled_slope", "moment_slopes", "point_stiffness",
-           "stiffness"]
-
-
-def muscle_sums(params, x):
-    """Sums over the muscle axis of ``x`` (..., M): (..., 3) = (all muscles, flexors, extensors).
-
-    One dot product, not three reductions: under ``vmap`` over many points XLA's CPU fusion
-    otherwise copies the whole settled-muscle computation (≈ 500 ops per muscle) into every
-    reduction that consumes it; a dot's operand is computed once (the 101² map: measured).
-    """
-    roles = np.array([r == "flexor" for r in params.muscles.roles])
-    w = np.stack([np.ones(roles.shape, bool), roles, ~roles], 1).astype(np.dtype(x.dtype))
-    return jnp.einsum("...m,mk->...k", x, jnp.asarray(w), precision=lax.Precision.HIGHEST)
+__all__ = ["net_terms", "settled_muscles", "settled_slope", "moment_slopes", "point_stiffness", "stiffness"]
 
 
 def net_terms(params, theta, ss, M_e):
@@ -112,7 +99,7 @@ def point_stiffness(params, theta, e_a, u_h, M_e=0.0, variant="full", method="im
     ss, dss, net, dnet = settled_slope(params, theta, e_a, u_h, M_e, variant, guess, n_iter)
     dmom, dF, dnet = moment_slopes(params, theta, e_a, u_h, M_e, variant, method, fd_step, dss, dnet)
     k_i = -dmom
-    # every per-muscle sum in one dot (muscle_sums); the last row is each muscle's force-balance
+    # every per-muscle sum in one dot (wristjax.model.muscle_sums); the last row is each muscle's force-balance
     # error as a moment, |residual| F0 |r| [N·m] (the equilibrium rows add it to |net|)
     err = lax.stop_gradient(jnp.abs(ss["residual"] * params.muscles.F0 * ss["r"]))
     S = muscle_sums(params, jnp.stack([ss["moment"], k_i, -dF * ss["r"], err], -2))  # (..., 4, 3)
