@@ -168,17 +168,18 @@ def state_rates(params, y, u_h, e_a, M_e, u_rf_del, variant="full"):
     return dy, aux
 
 
-def muscle_steady_states(params, theta, e_a, u_h, variant="full", guess=None):
+def muscle_steady_states(params, theta, e_a, u_h, variant="full", guess=None, n_iter=None):
     """Steady state of every muscle at wrist angle ``theta`` (dict of (M,) arrays).
 
     See :func:`wristjax.muscle.steady_state`.  ``e_a``, ``u_h``: (M,) per muscle; ``guess``:
-    optional (M,) warm start (intrafusal lengths ``l_if`` of a nearby steady state).
+    optional (M,) warm start (intrafusal lengths ``l_if`` of a nearby steady state); ``n_iter``:
+    optional static number of Newton steps of each solve.
     """
     if guess is None:
-        f = jax.vmap(steady_state, in_axes=(None, 0, 0, 0, None))
-        return f(theta, e_a, u_h, params.muscles, variant)
-    f = jax.vmap(steady_state, in_axes=(None, 0, 0, 0, None, 0))
-    return f(theta, e_a, u_h, params.muscles, variant, guess)
+        f = jax.vmap(lambda th, e, u, mp: steady_state(th, e, u, mp, variant, None, n_iter), in_axes=(None, 0, 0, 0))
+        return f(theta, e_a, u_h, params.muscles)
+    f = jax.vmap(lambda th, e, u, mp, g: steady_state(th, e, u, mp, variant, g, n_iter), in_axes=(None, 0, 0, 0, 0))
+    return f(theta, e_a, u_h, params.muscles, guess)
 
 
 def net_moment_static(params, theta, e_a, u_h, M_e=0.0, variant="full"):

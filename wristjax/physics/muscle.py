@@ -264,10 +264,8 @@ def steady_state(theta, e_a, u_h, mp, variant: str = "full", guess=None, n_iter:
         x0 = l_rigid - tendon_force_inverse(F_g, mp.se_sh, mp.eps0_se) * mp.l_ts / mp.l0
         _, eps_g = _spindle_from_lif((x0 - phi) / (1.0 - phi), a_if, mp)
         lif0 = (x0 - phi * (1.0 + eps_g)) / (1.0 - phi)
-        if guess is None:
-            l_if = root_scalar(_q_fibre, args, lif_lo, lif_hi, lif0, n_iter or _LIF_ITERS, "newton")
-        else:
-            l_if = root_scalar(_q_fibre, args, lif_lo, lif_hi, guess, n_iter or _LIF_ITERS_WARM, "newton")
+        steps = n_iter if n_iter is not None else (_LIF_ITERS if guess is None else _LIF_ITERS_WARM)
+        l_if = root_scalar(_q_fibre, args, lif_lo, lif_hi, lif0 if guess is None else guess, steps, "newton")
         l_m, eps_if = _spindle_from_lif(l_if, a_if, mp)
         # A slack muscle (the fibre pulls nothing: a f_l + F_pe = 0) balances for every
         # l_m >= l_rigid; the residual is flat there, so the implicit-function rule of the

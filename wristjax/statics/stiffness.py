@@ -37,9 +37,9 @@ def settled_muscles(params, theta, e_a, u_h, variant, guess=None, n_iter=None):
     for a batch θ (N,) with ``e_a`` (N, M) and ``guess`` (N, M) or None, the same steady states laid
     out muscle-outer (one vmap over the muscles around one over the points: the points are the
     vectorised minor axis, 2-3× faster on a CPU than points-outer), returned as dict of (N, M).
-    ``n_iter``: batched path only, the Newton steps of each solve (:func:`steady_state`)."""
+    ``n_iter``: optional static number of Newton steps of each solve (:func:`steady_state`)."""
     if jnp.ndim(theta) == 0:
-        return muscle_steady_states(params, theta, e_a, u_h, variant, guess)
+        return muscle_steady_states(params, theta, e_a, u_h, variant, guess, n_iter)
 
     def one_muscle(e, u, mp, g):
         if g is None:
