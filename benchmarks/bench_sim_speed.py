@@ -24,7 +24,8 @@ Workloads (full model: compliant tendon, spindles, delayed reflex):
   recording from F0 -15 %, b_p +25 %, k_p -20 %, wall time including compilation.
 * ``batch``: 1,024 trajectories × 2 s (e_af uniform in [0.05, 0.5], e_ae = 0.68 e_af, tremor moment
   0.2 N·m at 3-12 Hz), at the tremor study's default step (``DEFAULT_DT`` in both trees), sampled
-  every 10 steps.
+  every 10 steps, ``jax.vmap`` of ``simulate`` with its defaults; ``batchstudy``: the same with
+  ``vectorize="batch"`` where the tree has that option (the layout of the library's tremor batches).
 
 Compile times (first call) are reported apart from run times (median of the timed calls).
 """
@@ -81,14 +82,17 @@ def w_step(B: int) -> dict:
     import wristjax as wj
     from wristjax import dynamics as D
 
-    p = wj.default_params()
+    # the step as simulate runs it: a tree that pads the muscles to the SIMD width (_pad_muscles) steps the
+    # padded model (the padding muscles have F0 = 0); flops per trajectory-step are then those of 4 muscles
+    p = getattr(D, "_pad_muscles", lambda q: q)(wj.default_params())
     inp = wj.make_inputs(3, e_af=0.2, e_ae=0.2, M_e=wj.sinusoid(0.1, 5.0))
     st0, u_rf0, _, _ = D.initial_state(p, inp, theta0=0.0)
     y0 = {n: getattr(st0, n) for n in D._CONT}
     dt, N = 2e-4, (10_000 if B == 1 else 2_000)
+    M = p.n_muscles
 
     def step(y, k):
-        return D._rk4_step(p, inp, "full", y, k * dt, dt, jnp.zeros(3), u_rf0)[0], None
+        return D._rk4_step(p, inp, "full", y, k * dt, dt, jnp.zeros(M), u_rf0)[0], None
 
     if B > 1:
         y0 = jax.tree.map(lambda a: a * (1 + 1e-3 * jnp.arange(B).reshape((B,) + (1,) * a.ndim)), y0)
@@ -102,7 +106,7 @@ def w_step(B: int) -> dict:
     c_one = time.perf_counter() - t0
     ca = ca[0] if isinstance(ca, list) else ca
     c, r, _ = _timed(many, y0, repeats=3)
-    return dict(B=B, flops=ca.get("flops"), bytes=ca.get("bytes accessed"), compile_one_step_s=c_one,
+    return dict(B=B, M=M, flops=ca.get("flops"), bytes=ca.get("bytes accessed"), compile_one_step_s=c_one,
                 compile_scan_s=c, s_per_step=r / N, s_per_traj_step=r / N / B)
 
 
@@ -185,8 +189,13 @@ def w_fitfull() -> dict:
                 estimates=dict(zip(r.names, map(float, r.estimates))), stderr=dict(zip(r.names, map(float, r.stderr))))
 
 
-def w_batch() -> dict:
+def w_batch(layout: str = "default") -> dict:
+    """``layout="default"``: ``jax.vmap`` of ``simulate`` with its defaults (what a user's own vmap gets);
+    ``"study"``: with ``vectorize="batch"`` where the tree has it (the layout of the library's tremor
+    batches, ``wristjax.tremor.points``); a tree without it runs its default."""
     jax = _setup()
+    import inspect
+
     import numpy as np
 
     import wristjax as wj
@@ -197,14 +206,17 @@ def w_batch() -> dict:
     p = wj.default_params()
     inputs = random_tremor_inputs(3, B)
     dt = T.DEFAULT_DT
-    f = jax.jit(jax.vmap(lambda i: wj.simulate(p, i, duration=D, dt=dt, theta0=0.0, save_every=10).theta))
+    kw = {}
+    if layout == "study" and "vectorize" in inspect.signature(wj.simulate).parameters:
+        kw = dict(vectorize="batch")
+    f = jax.jit(jax.vmap(lambda i: wj.simulate(p, i, duration=D, dt=dt, theta0=0.0, save_every=10, **kw).theta))
     c, r, th = _timed(f, inputs, repeats=1)
     return dict(B=B, duration=D, dt=dt, compile_s=c, run_s=r, sim_s_per_wall_s=B * D / r,
-                theta_checksum=float(np.sum(np.asarray(th)[:, -1])))
+                theta_checksum=float(np.sum(np.asarray(th)[:, -1])), simulate_kwargs=kw)
 
 
 WORKERS = dict(step1=lambda: w_step(1), step1024=lambda: w_step(1024), peak=w_peak, traj=w_traj, fit=w_fit,
-               batch=w_batch, fitfull=w_fitfull)
+               batch=w_batch, batchstudy=lambda: w_batch("study"), fitfull=w_fitfull)
 
 
 def make_recording() -> None:
@@ -255,11 +267,11 @@ def main() -> None:
     a = ap.parse_args()
     if not REC.exists():
         make_recording()
-    names = list(a.only or ["peak", "step1", "step1024", "traj", "fit", "batch"])
+    names = list(a.only or ["peak", "step1", "step1024", "traj", "fit", "batch", "batchstudy"])
     res = {n: dict(old=[], new=[]) for n in names}
     res["_meta"] = dict(old_label=a.old_label)
     for n in names:
-        rounds = 1 if n in ("peak", "fit", "batch", "fitfull") else a.rounds
+        rounds = 1 if n in ("peak", "fit", "batch", "batchstudy", "fitfull") else a.rounds
         for _ in range(rounds):
             for tag, tree in (("old", a.old), ("new", str(ROOT))):
                 r = _spawn(tree, n)
@@ -300,9 +312,11 @@ def write_md(res: dict) -> None:
             g = fl / s / 1e9
             L.append(f"| {tag} | {s * 1e6:.3g} µs | {g:.3g} GFLOP/s | "
                      f"{(100 * g / peak) if peak else float('nan'):.2g} % | {_med(rows, 'compile_scan_s'):.3g} |")
-        L += ["", f"Flops per trajectory-step as XLA's cost analysis counts them: new {fl:.0f}, old "
-              f"{o[0]['flops'] / o[0]['B']:.0f} (a step whose four RK4 stages run as a loop is counted as ONE "
-              f"stage: XLA counts a loop body once; an unrolled step of the same model counted 3,416). "
+        L += ["", f"Flops per trajectory-step as XLA's cost analysis counts them: new {fl:.0f} "
+              f"({w[0].get('M', 3)} muscles as the tree steps them), old "
+              f"{o[0]['flops'] / o[0]['B']:.0f} ({o[0].get('M', 3)} muscles) (a step whose four RK4 stages run "
+              f"as a loop is counted as ONE stage: XLA counts a loop body once; an unrolled step of the same "
+              f"3-muscle model counted 3,416). "
               f"Speed-up {so / sn:.2f}x.", ""]
     if "traj" in res:
         o, w = res["traj"]["old"], res["traj"]["new"]
@@ -335,13 +349,16 @@ def write_md(res: dict) -> None:
         for tag, r in (("old", o), ("new", w)):
             L.append(f"| {tag} | {r['wall_s']:.4g} | {r['steps']} | {r['loss']:.6g} | {r['status']} |")
         L += ["", f"Speed-up {o['wall_s'] / w['wall_s']:.2f}x; estimates differ by at most {dev:.1e} (relative).", ""]
-    if "batch" in res:
-        o, w = res["batch"]["old"], res["batch"]["new"]
-        L += ["## Batch 1,024 × 2 s at the tremor study's default step", "",
-              "| | dt [ms] | sim-s / wall-s | compile [s] |", "|---|---|---|---|"]
+    for n, title in (("batch", "`jax.vmap(simulate)` with its defaults"),
+                     ("batchstudy", "the tremor study's layout (`vectorize=\"batch\"` where the tree has it)")):
+        if n not in res:
+            continue
+        o, w = res[n]["old"], res[n]["new"]
+        L += [f"## Batch 1,024 × 2 s at the tremor study's default step: {title}", "",
+              "| | dt [ms] | simulate options | sim-s / wall-s | compile [s] |", "|---|---|---|---|---|"]
         for tag, rows in (("old", o), ("new", w)):
-            L.append(f"| {tag} | {rows[0]['dt'] * 1e3:g} | {_med(rows, 'sim_s_per_wall_s'):.4g} | "
-                     f"{_med(rows, 'compile_s'):.3g} |")
+            L.append(f"| {tag} | {rows[0]['dt'] * 1e3:g} | {rows[0].get('simulate_kwargs') or 'defaults'} | "
+                     f"{_med(rows, 'sim_s_per_wall_s'):.4g} | {_med(rows, 'compile_s'):.3g} |")
         L += ["", f"Throughput ratio new/old: {_med(w, 'sim_s_per_wall_s') / _med(o, 'sim_s_per_wall_s'):.2f}x; "
               f"final-θ checksum old {o[0]['theta_checksum']:.12g}, new {w[0]['theta_checksum']:.12g}.", ""]
     (RESULTS / "sim_speed.md").write_text("\n".join(L) + "\n")

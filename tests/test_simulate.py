@@ -70,19 +70,31 @@ def test_release_equilibrium_is_a_rest_state(p3, theta_eq02):
 
 
 def _batch_cases(p3):
-    scales = [(1.0, 18.0, 0.0029, 0.2, 0.10), (1.2, 10.0, 0.0035, 0.3, 0.05), (0.8, 25.0, 0.0025, 0.1, 0.15)]
+    # the third case's spindles are taut (u_gamma > 0): its delayed reflex fires throughout
+    scales = [(1.0, 18.0, 0.0029, 0.2, 0.10, 0.0), (1.2, 10.0, 0.0035, 0.3, 0.05, 0.0),
+              (0.8, 25.0, 0.0025, 0.1, 0.15, 0.05)]
     ps, ins = [], []
-    for f0s, krfs, J, e, amp in scales:
-        ps.append(p3.replace(F0=np.asarray(p3.muscles.F0) * f0s, k_rfs=krfs, J=J))
+    for f0s, krfs, J, e, amp, ug in scales:
+        ps.append(p3.replace(F0=np.asarray(p3.muscles.F0) * f0s, k_rfs=krfs, J=J, u_gamma=ug))
         ins.append(canonical_inputs(e_af=e, e_ae=0.2, amp=amp, freq=6.0))
     return ps, ins
 
 
-def test_vmap_over_params_and_inputs_equals_loop(p3, theta_eq02):
+def _batched(p3, theta_eq02, vectorize):
     ps, ins = _batch_cases(p3)
     stack = lambda xs: jax.tree.map(lambda *a: jnp.stack(a), *xs)  # noqa: E731
     bp, bi = stack(ps), stack(ins)
-    batched = jax.vmap(lambda p, i: wj.simulate(p, i, **SIM, theta0=theta_eq02, n_buffer=N_BUFFER3))(bp, bi)
+    return ps, ins, jax.vmap(lambda p, i: wj.simulate(p, i, **SIM, theta0=theta_eq02, n_buffer=N_BUFFER3,
+                                                      vectorize=vectorize))(bp, bi)
+
+
+@pytest.fixture(scope="module")
+def batched_default(p3, theta_eq02):
+    return _batched(p3, theta_eq02, "muscles")
+
+
+def test_vmap_over_params_and_inputs_equals_loop(batched_default, p3, theta_eq02):
+    ps, ins, batched = batched_default
     assert batched.theta.shape == (3, int(round(SIM["duration"] / SIM["dt"])) + 1)
     for b, (p, i) in enumerate(zip(ps, ins, strict=True)):
         tr = wj.simulate(p, i, **SIM, theta0=theta_eq02)
@@ -91,6 +103,18 @@ def test_vmap_over_params_and_inputs_equals_loop(p3, theta_eq02):
                                        err_msg=f"case {b}, {name}")
     # the cases really differ (the test would catch a batch that ignored its axis)
     assert np.ptp(np.asarray(batched.theta[:, -1])) > 1e-3
+
+
+def test_vectorize_batch_is_the_same_simulation(batched_default, p3, theta_eq02):
+    """``vectorize="batch"`` (each muscle its own array inside the RK4 stages, for batched runs) computes
+    the same trajectories as the default layout, every output field, with the reflex firing."""
+    _, _, ref = batched_default
+    _, _, new = _batched(p3, theta_eq02, "batch")
+    assert float(np.max(np.asarray(ref.u_rf))) > 1e-4  # the delayed reflex is part of what is compared
+    for name, a, b in zip(ref.__dataclass_fields__, jax.tree.leaves(ref), jax.tree.leaves(new), strict=True):
+        np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-12, err_msg=name)
+    with pytest.raises(ValueError, match="vectorize"):
+        wj.simulate(p3, canonical_inputs(), **SIM, theta0=theta_eq02, vectorize="muscle")
 
 
 # --------------------------------------------------------------------------- delay exactness

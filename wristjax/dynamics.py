@@ -20,6 +20,8 @@ Everything is a pure function of (params, inputs): it vmaps over both.
 
 from __future__ import annotations
 
+import dataclasses
+
 import math
 from functools import partial
 
@@ -30,6 +32,7 @@ from jax import lax
 
 from .inputs import Inputs
 from .model import (
+    MUSCLE_STATES,
     SIMULATE_VARIANTS,
     State,
     channel_to_muscles,
@@ -84,8 +87,39 @@ def _delay_read(tau_d, dt, n_buffer):
     return jnp.maximum(n, 1.0).astype(jnp.int32), phi
 
 
+#: the default layout pads one trajectory's per-muscle arrays to a multiple of this many muscles: the
+#: float64 SIMD width of the CPU (AVX2: 4).  XLA's CPU loops over a (3,) array run 3 scalar lanes, over
+#: a (4,) one a single vector operation: one trajectory runs ≈ 1.3x faster with M = 3 padded to 4
+#: (README, "Speed of a trajectory").  The padding muscles copy muscle 0 with F0 = 0, so they add
+#: exactly nothing to the joint, and the outputs drop them.
+_MUSCLE_LANES = 4
+_META = ("names", "channels", "roles")
+#: the per-muscle (T, M) fields of a Trajectory
+_PER_MUSCLE = ("e_n", "e_at", "e_a", "e_m", "a", "l_m", "l_if", "a_if", "eps_t", "eps_if", "u_rf", "F", "moment")
+
+
+def _pad_muscles(params):
+    """``params`` with its muscles padded to a multiple of :data:`_MUSCLE_LANES` (copies of muscle 0
+    with F0 = 0, so that their force and moment are exactly 0)."""
+    M = params.n_muscles
+    Mp = -(-M // _MUSCLE_LANES) * _MUSCLE_LANES
+    if Mp == M:
+        return params
+    mp = params.muscles
+    idx = np.r_[np.arange(M), np.zeros(Mp - M, np.int64)]
+    ch = {f.name: jnp.take(jnp.asarray(getattr(mp, f.name)), idx, axis=0)
+          for f in dataclasses.fields(mp) if f.name not in _META}
+    ch["F0"] = jnp.where(jnp.arange(Mp) < M, ch["F0"], 0.0)
+    ch.update({k: tuple(getattr(mp, k)) + (getattr(mp, k)[0],) * (Mp - M) for k in _META})
+    ch["names"] = ch["names"][:M] + tuple(f"(padding {i})" for i in range(Mp - M))
+    return dataclasses.replace(params, muscles=dataclasses.replace(mp, **ch))
+
+
 def _muscle_inputs(params, inputs: Inputs, t):
     u_h = inputs.u_h(t)
+    if u_h.shape[-1] != params.n_muscles:  # padded muscles (_pad_muscles) take muscle 0's drive
+        u_h = jnp.take(u_h, np.r_[np.arange(u_h.shape[-1]), np.zeros(params.n_muscles - u_h.shape[-1], np.int64)],
+                       axis=-1)
     e_dir = channel_to_muscles(params, inputs.e_a(t))
     return u_h, e_dir, inputs.M_e(t)[0]
 
@@ -123,6 +157,16 @@ def initial_state(params: Params, inputs: Inputs, *, variant: str = "full", thet
     return st, ss["u_rf"], th, status
 
 
+def _split_muscles(y, M):
+    """The continuous state with each per-muscle (..., M) entry as a tuple of M (...) arrays."""
+    return {n: tuple(y[n][..., i] for i in range(M)) if n in MUSCLE_STATES else y[n] for n in y}
+
+
+def _join_muscles(y):
+    """Inverse of :func:`_split_muscles`."""
+    return {n: jnp.stack(v, -1) if isinstance(v, tuple) else v for n, v in y.items()}
+
+
 _RK4_A = np.array([0.0, 0.5, 0.5, 1.0])  # stage offsets (c_i = a_i for classical RK4)
 # The inputs of the last stage are read just inside the step (at t + (1 - 2^-20) dt): a held input
 # (a recording's columns, a gate) that switches exactly at the end of a step belongs to the NEXT
@@ -134,7 +178,7 @@ _RK4_C_INPUT = np.array([0.0, 0.5, 0.5, 1.0 - 2.0 ** -20])
 _RK4_B = np.array([1.0, 2.0, 2.0, 1.0]) / 6.0
 
 
-def _rk4_step(params, inputs, variant, y, t, dt, e_pulse, u_rf_del):
+def _rk4_step(params, inputs, variant, y, t, dt, e_pulse, u_rf_del, split=False):
     """One classical RK4 step; the four stages run as a ``lax.scan`` so the right-hand
     side is traced (and compiled) once.  Returns (y_new, step-average reflex output).
 
@@ -143,20 +187,28 @@ def _rk4_step(params, inputs, variant, y, t, dt, e_pulse, u_rf_del):
     EXACTLY as k_rfd (ε⁺(t + dt) - ε⁺(t)) / dt (ε̇⁺ is the time derivative of ε⁺).  A stage average
     of ε̇⁺ itself is O(1) wrong on the step where a spindle turns taut (ε̇⁺ jumps there), which made
     the reflexive model converge at first order (integrator study, section C).
+
+    ``split`` (static): inside the stages each muscle's state is its own array (tuples of M, see
+    :func:`wristjax.model.muscle_rates`); ``y`` and the result keep the (M,) layout either way.
     """
+    M = params.n_muscles
+    ys = _split_muscles(y, M) if split else y
 
     def stage(carry, cb):
         acc, k_prev, e_acc = carry
         c, b, c_in = cb[0], cb[1], cb[2]
-        yy = {n: y[n] + c * dt * k_prev[n] for n in _CONT}
+        yy = jax.tree.map(lambda v, kv: v + c * dt * kv, ys, k_prev)
         u_h, e_dir, M_e = _muscle_inputs(params, inputs, t + c_in * dt)
-        k, aux = state_rates(params, yy, u_h, e_dir + e_pulse, M_e, u_rf_del, variant)
-        acc = {n: acc[n] + b * k[n] for n in _CONT}
-        return (acc, k, e_acc + b * jnp.maximum(aux["eps_if"], 0.0)), None
+        k, aux = state_rates(params, yy, u_h, e_dir + e_pulse, M_e, u_rf_del, variant, split)
+        acc = jax.tree.map(lambda s_, kv: s_ + b * kv, acc, k)
+        e_acc = jax.tree.map(lambda s_, e: s_ + b * jnp.maximum(e, 0.0), e_acc, aux["eps_if"])
+        return (acc, k, e_acc), None
 
-    zero = {n: jnp.zeros_like(y[n]) for n in _CONT}
+    zero = jax.tree.map(jnp.zeros_like, ys)
     cb = jnp.stack([jnp.asarray(v, y["theta"].dtype) for v in (_RK4_A, _RK4_B, _RK4_C_INPUT)], 1)
-    (acc, _, e_avg), _ = lax.scan(stage, (zero, zero, jnp.zeros_like(y["a"])), cb)
+    (acc, _, e_avg), _ = lax.scan(stage, (zero, zero, zero["a"]), cb)
+    if split:
+        acc, e_avg = _join_muscles(acc), jnp.stack(e_avg, -1)
     y_new = {n: y[n] + dt * acc[n] for n in _CONT}
     if variant != "full":
         return y_new, jnp.zeros_like(y["a"])
@@ -206,7 +258,7 @@ def _validate_call(params, inputs, duration, dt, variant, save_every, max_freque
 
 def simulate(params: Params, inputs: Inputs, *, duration: float, dt: float = DEFAULT_DT, variant: str = "full",
              theta0=None, save_every: int = 1, max_frequency: float = 200.0, n_buffer: int | None = None,
-             reduced_stiffness=None) -> Trajectory:
+             reduced_stiffness=None, vectorize: str = "muscles") -> Trajectory:
     """Simulate the wrist under the given inputs.
 
     Args:
@@ -227,6 +279,17 @@ def simulate(params: Params, inputs: Inputs, *, duration: float, dt: float = DEF
             line then holds n_buffer + 2 step averages and reads traced delays up to
             (n_buffer + 1)·dt exactly (longer ones are clipped to that).
         reduced_stiffness: k_c for ``variant="reduced"``.
+        vectorize: what the compiled right-hand side's arrays run along, a performance choice only
+            (the same arithmetic; results agree to ~1e-13 rad, the muscles' moments are summed in
+            another order).  ``"muscles"`` (default): each per-muscle state is one (M,) array, padded
+            inside the program to a multiple of 4 muscles (the float64 SIMD width of an AVX2 CPU; the
+            padding muscles have F0 = 0 and the outputs drop them), the fastest for one trajectory and
+            for gradients.  ``"batch"``: each muscle's state is its
+            own array inside the RK4 stages, so that under ``jax.vmap`` XLA's CPU backend
+            vectorises across the batch (with the (batch, M) layout it runs M = 3 lanes, scalar).
+            Measured on the 2-core CPU (README, "Speed of a trajectory"): batches of 64-1,024 about
+            1.2x faster than ``"muscles"``, one trajectory 2-3x slower, a reverse-mode gradient about
+            2x slower.  The library's tremor batches use ``"batch"``.
 
     Returns:
         :class:`Trajectory`.  Under ``jax.vmap`` over params and/or inputs, batched.
@@ -236,6 +299,8 @@ def simulate(params: Params, inputs: Inputs, *, duration: float, dt: float = DEF
         return simulate_reduced(params, inputs, reduced_stiffness, duration=duration, dt=dt, theta0=theta0,
                                 save_every=save_every)
     _validate_call(params, inputs, duration, dt, variant, save_every, max_frequency)
+    if vectorize not in ("muscles", "batch"):
+        raise ValueError(f"vectorize must be 'muscles' or 'batch', got {vectorize!r}")
     # the inputs follow the parameters' dtype: float32 params in an x64 session (a float32 throughput
     # study) would otherwise promote the state to float64 inside the scan and fail there
     dtype = jnp.result_type(params.joint.J)
@@ -256,10 +321,11 @@ def simulate(params: Params, inputs: Inputs, *, duration: float, dt: float = DEF
         if n_buf < 1:
             raise ValueError(f"n_buffer must be a positive number of steps, got {n_buffer!r}")
     n_pulses = int(math.ceil((dt + 0.01) * max_frequency)) + 1 if inputs.pulses is not None else 0
-    return _simulate(params, inputs, theta0, n_save, save_every, float(dt), variant, n_buf, n_pulses)
+    return _simulate(params, inputs, theta0, n_save, save_every, float(dt), variant, n_buf, n_pulses,
+                     vectorize == "batch")
 
 
-def _step_fn(params, inputs, dt, variant, n_buf, n_pulses):
+def _step_fn(params, inputs, dt, variant, n_buf, n_pulses, split=False):
     """The scan body of :func:`_simulate`, ``one_step(carry, k) -> (carry, None)`` with carry =
     (State, delay line (n_buf + 2, M), e_pulse (M,), θ extent (2,)), and ``delayed(buf, k)``, the
     delayed reflex averaged over step k.  Separate so that benchmarks can compile one step."""
@@ -292,7 +358,7 @@ def _step_fn(params, inputs, dt, variant, n_buf, n_pulses):
         else:
             e_at_new, phase_new, e_pulse = st.e_at, st.phase, jnp.zeros((M,), dtype)
         y = {n: getattr(st, n) for n in _CONT}
-        y_new, u_avg = _rk4_step(params, inputs, variant, y, t, dt, e_pulse, u_del)
+        y_new, u_avg = _rk4_step(params, inputs, variant, y, t, dt, e_pulse, u_del, split)
         buf = buf.at[jnp.mod(k, n_line)].set(u_avg)
         st_new = State(**y_new, e_at=e_at_new, phase=phase_new)
         ext = jnp.stack([jnp.minimum(ext[0], st_new.theta), jnp.maximum(ext[1], st_new.theta)])
@@ -310,10 +376,13 @@ def _initial_carry(params, inputs, theta0, variant, n_buf):
     return (st0, buf0, jnp.zeros((M,), dtype), jnp.stack([st0.theta, st0.theta])), u_rf0
 
 
-@partial(jax.jit, static_argnums=(3, 4, 5, 6, 7, 8))
-def _simulate(params, inputs, theta0, n_save, save_every, dt, variant, n_buf, n_pulses):
+@partial(jax.jit, static_argnums=(3, 4, 5, 6, 7, 8, 9))
+def _simulate(params, inputs, theta0, n_save, save_every, dt, variant, n_buf, n_pulses, split=False):
+    M = params.n_muscles
+    if not split:
+        params = _pad_muscles(params)
     carry0, u_rf0 = _initial_carry(params, inputs, theta0, variant, n_buf)
-    one_step, delayed = _step_fn(params, inputs, dt, variant, n_buf, n_pulses)
+    one_step, delayed = _step_fn(params, inputs, dt, variant, n_buf, n_pulses, split)
 
     def save_block(carry, i):
         k0 = i * save_every
@@ -326,4 +395,7 @@ def _simulate(params, inputs, theta0, n_save, save_every, dt, variant, n_buf, n_
     st0, _, e0, ext0 = carry0
     obs0 = _observe(params, inputs, variant, st0, jnp.zeros((), st0.theta.dtype), e0, u_rf0, ext0)
     _, obs = lax.scan(save_block, carry0, jnp.arange(n_save))
-    return jax.tree.map(lambda a, b: jnp.concatenate([a[None], b], 0), obs0, obs)
+    tr = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b], 0), obs0, obs)
+    if params.n_muscles != M:
+        tr = dataclasses.replace(tr, **{n: getattr(tr, n)[..., :M] for n in _PER_MUSCLE})
+    return tr

@@ -37,7 +37,7 @@ from .physics.muscle import (
 )
 
 __all__ = ["VARIANTS", "MUSCLE_VARIANTS", "SIMULATE_VARIANTS", "State", "muscle_rates", "state_rates",
-           "net_moment_static", "check_variant", "muscle_sums"]
+           "net_moment_static", "check_variant", "muscle_sums", "MUSCLE_STATES"]
 
 #: the model variants built from the physics pieces (every static and dynamic computation accepts these)
 VARIANTS = ("full", "simplified", "no_muscle")
@@ -118,18 +118,33 @@ def _one_muscle(mp, theta, omega, e_n, a, l_m, l_if, a_if, u_h, e_a, u_rf_del, v
     return rates, aux
 
 
-def muscle_rates(params, theta, omega, e_n, a, l_m, l_if, a_if, u_h, e_a, u_rf_del, variant="full"):
+#: the per-muscle entries of the continuous state (the rest, theta and omega, are the joint's)
+MUSCLE_STATES = ("e_n", "a", "l_m", "l_if", "a_if")
+
+
+def muscle_rates(params, theta, omega, e_n, a, l_m, l_if, a_if, u_h, e_a, u_rf_del, variant="full", split=False):
     """Per-muscle rates and auxiliary outputs, vmapped over the M muscles.
 
     Args:
         params: :class:`~wristjax.params.Params` (unbatched); theta [rad], omega [rad/s];
             per-muscle (M,) arrays e_n, a, l_m, l_if, a_if, u_h (descending drive),
             e_a (FES excitation of each muscle), u_rf_del (delayed reflex).
+        split: static.  ``True``: e_n, a, l_m, l_if, a_if are tuples of M arrays (one per muscle),
+            and every per-muscle output is too; the muscles are then evaluated one by one (a Python
+            loop, M copies in the program) instead of as one vmap over the muscle axis.  Same
+            arithmetic; under an outer ``vmap`` XLA then vectorises each muscle across the batch,
+            where with the (batch, M) layout it runs the M = 3 lanes scalar (see
+            :func:`wristjax.simulate`, ``vectorize``).
     Returns:
         (rates dict of (M,) arrays [1/s or l0/s], aux dict: F [N], moment [N·m],
         r [m], eps_t, eps_if, u_rf, z_rf (k_rfs ε_if + k_rfd ε̇_if, the reflex's argument before the
         spindle's slack mask and the clip; 0 without spindles), e_m, v_m [l0/s], l_fibre).
     """
+    if split:
+        outs = [_one_muscle(jax.tree.map(lambda v: v[i], params.muscles), theta, omega, e_n[i], a[i], l_m[i],
+                            l_if[i], a_if[i], u_h[..., i], e_a[..., i], u_rf_del[..., i], variant)
+                for i in range(params.n_muscles)]
+        return jax.tree.map(lambda *xs: tuple(xs), *outs)
     f = jax.vmap(_one_muscle, in_axes=(0, None, None, 0, 0, 0, 0, 0, 0, 0, 0, None))
     return f(params.muscles, theta, omega, e_n, a, l_m, l_if, a_if, u_h, e_a, u_rf_del, variant)
 
@@ -153,14 +168,16 @@ def flexor_extensor_moments(params, moments):
     return S[..., 1], -S[..., 2]
 
 
-def state_rates(params, y, u_h, e_a, M_e, u_rf_del, variant="full"):
+def state_rates(params, y, u_h, e_a, M_e, u_rf_del, variant="full", split=False):
     """Time derivative of the continuous state ``y`` (dict: theta, omega, e_n, a, l_m, l_if, a_if).
 
+    ``split`` (static): the per-muscle entries of ``y`` (and of the returned rates and aux) are
+    tuples of M arrays, see :func:`muscle_rates`.
     Returns (dy dict, aux dict with per-muscle aux plus M_muscle, M_p, M_g [N·m]).
     """
     rates, aux = muscle_rates(params, y["theta"], y["omega"], y["e_n"], y["a"], y["l_m"], y["l_if"],
-                              y["a_if"], u_h, e_a, u_rf_del, variant)
-    M_mus = jnp.sum(aux["moment"])
+                              y["a_if"], u_h, e_a, u_rf_del, variant, split)
+    M_mus = sum(aux["moment"][1:], aux["moment"][0]) if split else jnp.sum(aux["moment"])
     jp = params.joint
     dy = dict(theta=y["omega"], omega=angular_acceleration(M_mus, y["theta"], y["omega"], M_e, jp), **rates)
     aux = dict(aux, M_muscle=M_mus, M_p=passive_moment(y["theta"], y["omega"], jp),

@@ -36,7 +36,7 @@ def no_muscle_amplitude(params, amplitude, frequency):
 def _attenuation_batch(pbatch, e_af, e_ae, amplitude, frequency, t_start, *, duration, dt, save_every, n_buffer):
     def one(p, ef, ee):
         m, _, _ = tremor_point(p, ef, ee, amplitude, frequency, jnp.zeros_like(ef), t_start, variant="full",
-                               duration=duration, dt=dt, save_every=save_every, n_buffer=n_buffer)
+                               duration=duration, dt=dt, save_every=save_every, n_buffer=n_buffer, vectorize="batch")
         return m.theta_amplitude / no_muscle_amplitude(p, amplitude, frequency)
 
     return jax.vmap(one)(pbatch, e_af, e_ae)

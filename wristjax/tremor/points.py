@@ -60,9 +60,9 @@ def n_buffer(params, dt):
     return int(delay_steps(params, dt).max())
 
 
-@partial(jax.jit, static_argnames=("variant", "duration", "dt", "save_every", "n_buffer"))
+@partial(jax.jit, static_argnames=("variant", "duration", "dt", "save_every", "n_buffer", "vectorize"))
 def tremor_point(params, e_af, e_ae, amplitude, frequency, k_c, t_start, *, variant, duration, dt, save_every,
-           n_buffer):
+                 n_buffer, vectorize="muscles"):
     """One tremor simulation at constant co-activation and its metrics (the building block of every
     tremor batch: the maps, the mechanism study, the attenuation sensitivity).
 
@@ -70,6 +70,8 @@ def tremor_point(params, e_af, e_ae, amplitude, frequency, k_c, t_start, *, vari
         params: (possibly traced) :class:`~wristjax.params.Params`; e_af, e_ae, amplitude [N·m],
         frequency [Hz], k_c [N·m/rad] (used by "reduced"), t_start [s]: scalars.
         variant, duration [s], dt [s], save_every, n_buffer: static.
+        vectorize: static, passed to :func:`wristjax.simulate`; every batch of points in the
+            library (under ``vmap``) uses ``"batch"``.
 
     Returns:
         (:class:`TremorMetrics`, ok (finite and inside the range of motion), release-equilibrium
@@ -83,7 +85,7 @@ def tremor_point(params, e_af, e_ae, amplitude, frequency, k_c, t_start, *, vari
         status = jnp.zeros((), jnp.int32)
     else:
         tr = simulate(params, inp, duration=duration, dt=dt, variant=variant, save_every=save_every,
-                      n_buffer=n_buffer)
+                      n_buffer=n_buffer, vectorize=vectorize)
         e = channel_to_muscles(params, jnp.stack([e_af, e_ae]))
         _, _, status = release_equilibrium(params, e, jnp.zeros((M,), e.dtype), 0.0, variant)
     m = tremor_metrics(tr.t, tr.theta, tr.omega, frequency, t_start=t_start)
@@ -115,7 +117,7 @@ def simulate_point(params: Params, *, e_af, e_ae, amplitude, frequency, variant:
 def _run_batch(params, xs, t_start, *, variant, duration, dt, save_every, n_buffer, batch_size):
     def g(x):
         return tremor_point(params, *x, t_start, variant=variant, duration=duration, dt=dt, save_every=save_every,
-                            n_buffer=n_buffer)
+                            n_buffer=n_buffer, vectorize="batch")
 
     if batch_size is None or batch_size >= xs[0].shape[0]:
         return jax.vmap(g)(xs)

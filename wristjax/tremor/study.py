@@ -353,7 +353,7 @@ def mechanism_study(params: Params, *, e_af: float = 0.2, amplitude: float = 0.2
     out = {}
     for v in ("no_muscle", "full", "simplified"):
         fn = partial(tremor_point, variant=v, duration=float(duration), dt=float(dt), save_every=int(save_every),
-                     n_buffer=nb)
+                     n_buffer=nb, vectorize="batch")
         ts = jnp.asarray(t_transient, dtype)
         m, ok, st = jax.jit(jax.vmap(lambda p, a, b, f: fn(p, a, b, jnp.asarray(amplitude, dtype), f,
                                                            jnp.zeros((), dtype), ts)))(P, eaf, eae, fr)
