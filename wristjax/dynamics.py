@@ -89,13 +89,18 @@ def _delay_read(tau_d, dt, n_buffer):
 
 #: the default layout pads one trajectory's per-muscle arrays to a multiple of this many muscles: the
 #: float64 SIMD width of the CPU (AVX2: 4).  XLA's CPU loops over a (3,) array run 3 scalar lanes, over
-#: a (4,) one a single vector operation: one trajectory runs ≈ 1.3x faster with M = 3 padded to 4
+#: a (4,) one a single vector operation: one trajectory runs 1.3-1.5x faster with M = 3 padded to 4
 #: (README, "Speed of a trajectory").  The padding muscles copy muscle 0 with F0 = 0, so they add
 #: exactly nothing to the joint, and the outputs drop them.
 _MUSCLE_LANES = 4
 _META = ("names", "channels", "roles")
 #: the per-muscle (T, M) fields of a Trajectory
 _PER_MUSCLE = ("e_n", "e_at", "e_a", "e_m", "a", "l_m", "l_if", "a_if", "eps_t", "eps_if", "u_rf", "F", "moment")
+
+
+def _pad_index(M, Mp):
+    """Indices that take M muscles to Mp: 0..M-1, then muscle 0 for each padding muscle."""
+    return np.r_[np.arange(M), np.zeros(Mp - M, np.int64)]
 
 
 def _pad_muscles(params):
@@ -106,7 +111,7 @@ def _pad_muscles(params):
     if Mp == M:
         return params
     mp = params.muscles
-    idx = np.r_[np.arange(M), np.zeros(Mp - M, np.int64)]
+    idx = _pad_index(M, Mp)
     ch = {f.name: jnp.take(jnp.asarray(getattr(mp, f.name)), idx, axis=0)
           for f in dataclasses.fields(mp) if f.name not in _META}
     ch["F0"] = jnp.where(jnp.arange(Mp) < M, ch["F0"], 0.0)
@@ -118,8 +123,7 @@ def _pad_muscles(params):
 def _muscle_inputs(params, inputs: Inputs, t):
     u_h = inputs.u_h(t)
     if u_h.shape[-1] != params.n_muscles:  # padded muscles (_pad_muscles) take muscle 0's drive
-        u_h = jnp.take(u_h, np.r_[np.arange(u_h.shape[-1]), np.zeros(params.n_muscles - u_h.shape[-1], np.int64)],
-                       axis=-1)
+        u_h = jnp.take(u_h, _pad_index(u_h.shape[-1], params.n_muscles), axis=-1)
     e_dir = channel_to_muscles(params, inputs.e_a(t))
     return u_h, e_dir, inputs.M_e(t)[0]
 
@@ -284,12 +288,12 @@ def simulate(params: Params, inputs: Inputs, *, duration: float, dt: float = DEF
             another order).  ``"muscles"`` (default): each per-muscle state is one (M,) array, padded
             inside the program to a multiple of 4 muscles (the float64 SIMD width of an AVX2 CPU; the
             padding muscles have F0 = 0 and the outputs drop them), the fastest for one trajectory and
-            for gradients.  ``"batch"``: each muscle's state is its
-            own array inside the RK4 stages, so that under ``jax.vmap`` XLA's CPU backend
-            vectorises across the batch (with the (batch, M) layout it runs M = 3 lanes, scalar).
+            for gradients; under ``jax.vmap`` the (batch, 4) arrays vectorise over the muscle lanes.
+            ``"batch"``: each muscle's state is its own array inside the RK4 stages, so that under
+            ``jax.vmap`` XLA's CPU backend vectorises across the batch, with no padding lane.
             Measured on the 2-core CPU (README, "Speed of a trajectory"): batches of 64-1,024 about
-            1.2x faster than ``"muscles"``, one trajectory 2-3x slower, a reverse-mode gradient about
-            2x slower.  The library's tremor batches use ``"batch"``.
+            1.2x faster than ``"muscles"``, one trajectory about 2x slower, and (measured before the
+            padding) a reverse-mode gradient 2x slower.  The library's tremor batches use ``"batch"``.
 
     Returns:
         :class:`Trajectory`.  Under ``jax.vmap`` over params and/or inputs, batched.
