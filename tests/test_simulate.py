@@ -172,3 +172,15 @@ def test_float32_params_in_an_x64_session():
     t32 = wj.simulate(p32, inp, duration=0.1)
     assert t32.theta.dtype == jnp.float32 and t64.theta.dtype == jnp.float64
     np.testing.assert_allclose(np.asarray(t32.theta), np.asarray(t64.theta), atol=1e-4)
+
+
+def test_padding_muscles_change_nothing(p5):
+    """One trajectory's muscles are padded to a multiple of 4 inside simulate (5 -> 8 here, copies of muscle 0
+    with F0 = 0): the outputs have the 5 real muscles and equal the unpadded ``vectorize="batch"`` run."""
+    inp = wj.make_inputs(5, e_af=0.2, e_ae=0.15, M_e=wj.sinusoid(0.1, 6.0))
+    kw = dict(duration=0.05, dt=2e-4, theta0=0.05)
+    padded, split = (wj.simulate(p5, inp, **kw, vectorize=v) for v in ("muscles", "batch"))
+    assert padded.F.shape == (251, 5) and padded.moment.shape == (251, 5)
+    assert np.ptp(np.asarray(padded.theta)) > 1e-3
+    for name, a, b in zip(padded.__dataclass_fields__, jax.tree.leaves(padded), jax.tree.leaves(split), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12, err_msg=name)
