@@ -291,8 +291,8 @@ def simulate(params: Params, inputs: Inputs, *, duration: float, dt: float = DEF
             for gradients; under ``jax.vmap`` the (batch, 4) arrays vectorise over the muscle lanes.
             ``"batch"``: each muscle's state is its own array inside the RK4 stages, so that under
             ``jax.vmap`` XLA's CPU backend vectorises across the batch, with no padding lane.
-            Measured on the 2-core CPU (README, "Speed of a trajectory"): batches of 64-1,024 about
-            1.2x faster than ``"muscles"``, one trajectory about 2x slower, and (measured before the
+            Measured on the 2-core CPU (README, "Speed of a trajectory"): batches of 64-1,024
+            1.1-1.2x faster than ``"muscles"``, one trajectory about 2x slower, and (measured before the
             padding) a reverse-mode gradient 2x slower.  The library's tremor batches use ``"batch"``.
 
     Returns:
