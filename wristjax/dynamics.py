@@ -50,7 +50,7 @@ from .trajectory import DEFAULT_DT, Trajectory
 
 __all__ = ["Trajectory", "simulate", "initial_state", "DEFAULT_DT", "delay_steps"]
 
-_CONT = ("theta", "omega", "e_n", "a", "l_m", "l_if", "a_if")
+_CONT = ("theta", "omega") + MUSCLE_STATES  # the continuous state: the joint's, then per muscle
 
 
 #: |τ_d/dt - round(τ_d/dt)| below this (relative) counts as a whole number of steps (φ = 0 exactly)

@@ -133,8 +133,8 @@ def muscle_rates(params, theta, omega, e_n, a, l_m, l_if, a_if, u_h, e_a, u_rf_d
             and every per-muscle output is too; the muscles are then evaluated one by one (a Python
             loop, M copies in the program) instead of as one vmap over the muscle axis.  Same
             arithmetic; under an outer ``vmap`` XLA then vectorises each muscle across the batch,
-            where with the (batch, M) layout it runs the M = 3 lanes scalar (see
-            :func:`wristjax.simulate`, ``vectorize``).
+            where the (batch, M) layout vectorises over the muscle lanes only (M = 3 runs scalar;
+            :func:`wristjax.simulate` pads them to 4; see its ``vectorize``).
     Returns:
         (rates dict of (M,) arrays [1/s or l0/s], aux dict: F [N], moment [N·m],
         r [m], eps_t, eps_if, u_rf, z_rf (k_rfs ε_if + k_rfd ε̇_if, the reflex's argument before the
