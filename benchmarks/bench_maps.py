@@ -6,7 +6,10 @@
   (``method="scan"``: today's algorithm, one Newton polish of 3 steps per point) compiled and timed
   in the same process, interleaved (ABAB), with their answers compared (statuses, θ*, k_c);
 * ``--baseline DIR``: the same map timed by another checkout (``PYTHONPATH=DIR``, e.g. the main
-  before this change) in a subprocess between two in-process timings of the table map;
+  before this change) and by this tree, each in fresh processes, with XLA's CPU pool at one thread
+  and at the core count (``PJRT_NPROC``; two alternating rounds), and the baseline once more with its
+  own settings: ratios at the same pool, and "as shipped" (this tree's guard sets a one-thread pool,
+  ``wristjax.backend``; a baseline from before the guard ran with the full pool);
 * flops of each compiled map (XLA ``cost_analysis`` and the HLO count with loop trip counts of
   :func:`benchmarks.bench_xla.hlo_flops`) against the CPU's float64 peak *measured* here with a
   large matmul (all threads);
@@ -74,6 +77,55 @@ def _commit(tree: str) -> str:
     return r.stdout.strip() or "an unnamed tree"
 
 
+def _subprocess_map(tree: str, n: int, reps: int, pool: str | None) -> dict:
+    """The ``n``² map of checkout ``tree`` timed in a fresh process (``pool``: its PJRT_NPROC, None: unset)."""
+    env = dict(_ENV0, PYTHONPATH=tree, WRISTJAX_CACHE_DIR="off")
+    env.pop("PJRT_NPROC", None)
+    if pool is not None:
+        env["PJRT_NPROC"] = pool
+    r = subprocess.run([sys.executable, "-c", _BASE_SNIPPET, str(n), str(reps)], env=env, capture_output=True,
+                       text=True, check=True, cwd=tree)
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def _pool_table(baseline: str, n: int, reps: int, f_tables, p, runs_tables: list, ratios: dict) -> dict:
+    """The map of ``baseline`` and of this tree, each in fresh processes with a one-thread pool and with the
+    full pool (PJRT_NPROC = the core count), two alternating rounds, plus this process's own table map
+    timed again; fills ``ratios`` (same pool, and as shipped) and returns the timing rows."""
+    import jax
+
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    full = str(os.cpu_count() or 1)
+    rows, med = {}, {}
+    cells = [(who, tree, pool) for pool in ("1", full) for who, tree in (("baseline", baseline), ("this_tree", here))]
+    got = {c[0] + "_pool" + c[2]: [] for c in cells}
+    firsts = dict.fromkeys(got, 0.0)
+    for _ in range(2):
+        for who, tree, pool in cells:
+            d = _subprocess_map(tree, n, reps, pool)
+            got[f"{who}_pool{pool}"] += d["runs"]
+            firsts[f"{who}_pool{pool}"] = d["first_s"]
+    # the baseline with no PJRT_NPROC at all: what its users ran (its own backend settings)
+    own = _subprocess_map(baseline, n, reps, None)
+    got["baseline_as_shipped"], firsts["baseline_as_shipped"] = own["runs"], own["first_s"]
+    after = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        jax.block_until_ready(f_tables(p))
+        after.append(time.perf_counter() - t0)
+    got["this_tree_in_process"] = runs_tables + after
+    for k, v in got.items():
+        med[k] = float(np.median(v))
+        rows[f"map_{n}x{n}_{k}"] = dict(run_s=med[k], runs=v, n=n * n, per_item_s=med[k] / (n * n),
+                                        first_call_s=firsts.get(k), note=(
+                                            f"PYTHONPATH=<checkout of {_commit(baseline)}>" if "baseline" in k
+                                            else "this tree") + ", fresh process" * ("in_process" not in k))
+    ratios[f"map_{n}_vs_baseline_same_pool_1_thread"] = med["baseline_pool1"] / med["this_tree_pool1"]
+    ratios[f"map_{n}_vs_baseline_same_pool_{full}_threads"] = med[f"baseline_pool{full}"] / med[f"this_tree_pool{full}"]
+    ratios[f"map_{n}_vs_baseline_as_shipped"] = med["baseline_as_shipped"] / med["this_tree_in_process"]
+    return rows
+
+
 def run(quick: bool = True, baseline: str | None = None) -> dict:
     import jax
 
@@ -126,22 +178,11 @@ def run(quick: bool = True, baseline: str | None = None) -> dict:
         out["checks"][f"flops_{m}"] = fl
     out["notes"].append(f"peak: jit(x @ x) float64 {peak['n']}² best of 5 = {peak['best_s']:.4f} s, all threads")
     if baseline:
-        env = dict(_ENV0, PYTHONPATH=baseline, WRISTJAX_CACHE_DIR="off")
-        r = subprocess.run([sys.executable, "-c", _BASE_SNIPPET, str(n), str(reps)], env=env, capture_output=True,
-                           text=True, check=True, cwd=baseline)
-        base = json.loads(r.stdout.strip().splitlines()[-1])
-        after = []
-        for _ in range(reps):
-            t0 = time.perf_counter()
-            jax.block_until_ready(fns["tables"](p))
-            after.append(time.perf_counter() - t0)
-        tab = float(np.median(runs["tables"] + after))
-        bmed = float(np.median(base["runs"]))
-        out["timings"][f"map_{n}x{n}_baseline"] = dict(run_s=bmed, runs=base["runs"], repeats=reps, n=n * n,
-                                                       per_item_s=bmed / (n * n), first_call_s=base["first_s"],
-                                                       note=f"PYTHONPATH=<checkout of {_commit(baseline)}>, subprocess "
-                                                            "between the in-process table-map timings")
-        out["ratios"][f"map_{n}_tables_vs_baseline"] = bmed / tab
+        out["timings"].update(_pool_table(baseline, n, reps, fns["tables"], p, runs["tables"], out["ratios"]))
+        out["notes"].append(
+            "pool: PJRT_NPROC, the size of XLA's CPU thread pool. This tree's prepare_cpu_backend sets it to 1 "
+            "(the LAPACK deadlock guard, wristjax.backend); the baseline may know no such guard and then runs "
+            "with the full pool. 'as shipped' compares each tree with its own setting; 'same pool' sets both.")
     # SciPy baseline on a subset
     r = b
     Pn = ref.numpy_params(p)

@@ -122,6 +122,7 @@ def test_reduced_variant_is_the_spring_k_c(p3, coact):
     np.testing.assert_allclose(z, -float(jp.J) * w**2 + 1j * w * float(jp.b_p) + kp + kc[:, None], rtol=1e-9)
 
 
+@pytest.mark.slow  # ~36 s cold (its own taut-spindle linearisation and root programs): the default run stays < 8 min
 def test_delay_enters_as_exp_minus_s_tau(p3, coact):
     """With taut spindles (u_gamma > 0) the reflex loop is exact: Δ(s) uses e^{-sτ}; changing
     τ changes H as the exact formula says, and the roots are converged characteristic roots."""
@@ -189,6 +190,7 @@ def test_agreement_with_simulation_20_points(p3, curve):
         assert np.max(np.abs(small[f"{v}_phase_err_hb"])) < 2.0, v
 
 
+@pytest.mark.slow  # ~75 s cold (reverse mode through linearise); the default run keeps the Whittle gradient vs FD
 def test_impedance_gradient_matches_finite_differences(p3, coact):
     """d|Z(5 Hz)|/d eps0_se and d/d k_rfs (taut spindles, live reflex) vs central differences."""
     ef, ee = float(coact[0][1]), float(coact[1][1])
@@ -223,6 +225,7 @@ def test_bad_input_raises(p3, curve):
         I.claim_search(p3, axes=("eps0_se", "gain"))
 
 
+@pytest.mark.slow  # ~56 s (40 linearisations bisecting the threshold): the default run stays < 8 min
 def test_statistical_reflex_is_continuous_across_the_spindle_threshold(p3):
     """Near coverage seed 0's full-model Whittle optimum (FES off, b_p 0.0216, F0 x1.524), as k_p moves
     the rest state of ECRB's spindle crosses a point where ``linearise``'s kink average switches from
