@@ -190,7 +190,7 @@ def test_agreement_with_simulation_20_points(p3, curve):
         assert np.max(np.abs(small[f"{v}_phase_err_hb"])) < 2.0, v
 
 
-@pytest.mark.slow  # ~75 s cold (reverse mode through linearise); the default run keeps the Whittle gradient vs FD
+@pytest.mark.slow  # ~75 s cold (reverse mode through linearise): the full-model linearisation's FD check is slow-only
 def test_impedance_gradient_matches_finite_differences(p3, coact):
     """d|Z(5 Hz)|/d eps0_se and d/d k_rfs (taut spindles, live reflex) vs central differences."""
     ef, ee = float(coact[0][1]), float(coact[1][1])
