@@ -250,3 +250,20 @@ def test_regularisation_does_not_change_tremor_simulation(p3, theta_eq02, e):
     assert osc > 0.02
     assert abs(np.ptp(th_b[500:]) - osc) < 0.01 * osc
     assert np.max(np.abs(th_a - th_b)) < (0.08 if e < 0.1 else 0.01) * osc
+
+
+def test_cold_steady_state_stops_when_converged():
+    """A cold steady-state solve stops once its Newton step is below 100 eps (``_LIF_XTOL_EPS``): over a
+    batch of angles and excitations of every muscle (the map's tables) it equals a 30-step solve to
+    1e-14 in l_if."""
+    p = wj.default_params()
+    th = jnp.linspace(float(p.joint.theta_min), float(p.joint.theta_max), 41)
+    e = jnp.linspace(0.0, 1.0, 11)
+
+    def table(n_iter):
+        def one(mp, u):
+            return jax.vmap(lambda ee: jax.vmap(lambda t: Mu.steady_state(t, ee, u, mp, "full", None, n_iter)[
+                "x_warm"])(th))(e)
+        return jax.jit(lambda: jax.vmap(one)(p.muscles, jnp.zeros(3)))()
+
+    np.testing.assert_allclose(np.asarray(table(None)), np.asarray(table(30)), atol=1e-14, rtol=0)

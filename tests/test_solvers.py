@@ -65,3 +65,29 @@ def test_implicit_root_uses_the_same_rule():
 def test_bad_method_is_a_value_error():
     with pytest.raises(ValueError, match="method must be one of"):
         root_scalar(_f, (1.0, 0.0), -3.0, 3.0, method="secant")
+
+
+def test_newton_with_xtol_stops_when_converged_batched_and_differentiable():
+    """``xtol``: under vmap, problems that converge at different speeds all reach brentq's root to
+    1e-14 within the budget; a budget too small for the slowest is not hidden (it stops at n_iter);
+    the implicit derivative is the fixed-count solve's; xtol belongs to Newton only."""
+    rng = np.random.default_rng(11)
+    a = jnp.asarray(rng.uniform(0.5, 3.0, 16))
+    b = jnp.asarray(rng.uniform(-0.5, 0.5, 16))
+    x0 = jnp.asarray(rng.uniform(-2.5, 2.5, 16))  # far and near starts: different step counts
+    ref = np.array([brentq(lambda x, i=i: float(_f(x, (a[i], b[i]))), -3.0, 3.0, xtol=1e-15) for i in range(16)])
+
+    def solve(a_, b_, s, n, tol):
+        return root_scalar(_f, (a_, b_), -3.0, 3.0, s, n, "newton", tol)
+
+    x = jax.jit(jax.vmap(lambda a_, b_, s: solve(a_, b_, s, 60, 1e-13)))(a, b, x0)
+    np.testing.assert_allclose(np.asarray(x), ref, atol=1e-14, rtol=0)
+    # the budget binds: after 2 evaluations from far starts the answer is not the root
+    x2 = jax.vmap(lambda a_, b_, s: solve(a_, b_, s, 2, 1e-13))(a, b, x0)
+    assert np.max(np.abs(np.asarray(x2) - ref)) > 1e-6
+    # the implicit derivative does not depend on how the root was found
+    g_tol = jax.grad(lambda a_: solve(a_, b[0], x0[0], 60, 1e-13))(a[0])
+    g_fix = jax.grad(lambda a_: solve(a_, b[0], x0[0], 60, None))(a[0])
+    assert abs(float(g_tol) - float(g_fix)) < 1e-12 * max(1.0, abs(float(g_fix)))
+    with pytest.raises(ValueError, match="xtol"):
+        root_scalar(_f, (a[0], b[0]), -3.0, 3.0, 0.0, 60, "chandrupatla", 1e-12)

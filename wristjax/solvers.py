@@ -23,8 +23,16 @@ from jax import lax
 __all__ = ["root_scalar", "root_scalar_with_info", "implicit_root", "implicit_tangent"]
 
 
-def _solve(f, args, lo, hi, x0, n_iter):
-    """Safeguarded Newton; ``f`` must change sign on [lo, hi] (either orientation)."""
+def _solve(f, args, lo, hi, x0, n_iter, xtol=None):
+    """Safeguarded Newton; ``f`` must change sign on [lo, hi] (either orientation).
+
+    ``n_iter`` evaluations of f; the last one's point and |f| are returned (its Newton step is
+    the error estimate).  With ``xtol``, the loop stops early after the first Newton step of at
+    most ``xtol · max(1, |x|)`` and returns the point that step reaches (quadratic convergence:
+    its error is of the order of the step squared) with |f| at the point it started from (a
+    ``while_loop``: batched under ``vmap``, it runs until the batch's slowest element has
+    converged; converged elements are held; never more than ``n_iter`` evaluations).
+    """
     a, b = jnp.minimum(lo, hi), jnp.maximum(lo, hi)
     sgn = jnp.where(f(a, args) <= 0.0, 1.0, -1.0)  # orient so that g = sgn f is increasing
 
@@ -44,8 +52,17 @@ def _solve(f, args, lo, hi, x0, n_iter):
         xn = jnp.where(gx == 0.0, x, xn)
         return xn, a, b, x, gx
 
-    x, a, b, xe, ge = lax.fori_loop(0, n_iter, body, (x0, a, b, x0, jnp.full_like(x0, jnp.inf)))
-    return xe, jnp.abs(ge)
+    init = (x0, a, b, x0, jnp.full_like(x0, jnp.inf))
+    if xtol is None:
+        x, a, b, xe, ge = lax.fori_loop(0, n_iter, body, init)
+        return xe, jnp.abs(ge)
+
+    def going(st):
+        i, (x, _, _, xe, _) = st
+        return (i < n_iter) & ((i == 0) | (jnp.abs(x - xe) > xtol * jnp.maximum(1.0, jnp.abs(xe))))
+
+    _, (x, a, b, xe, ge) = lax.while_loop(going, lambda st: (st[0] + 1, body(st[0], st[1])), (0, init))
+    return x, jnp.abs(ge)
 
 
 def _solve_chandrupatla(f, args, lo, hi, x0, n_iter, f_ends=None):
@@ -104,10 +121,12 @@ def _solve_chandrupatla(f, args, lo, hi, x0, n_iter, f_ends=None):
 _METHODS = {"newton": _solve, "chandrupatla": _solve_chandrupatla}
 
 
-@partial(jax.custom_jvp, nondiff_argnums=(0, 5, 6))
-def _root(f, args, lo, hi, x0, n_iter, method, f_ends=None):
+@partial(jax.custom_jvp, nondiff_argnums=(0, 5, 6, 7))
+def _root(f, args, lo, hi, x0, n_iter, method, xtol=None, f_ends=None):
     if f_ends is not None:
         return _solve_chandrupatla(f, jax.lax.stop_gradient(args), lo, hi, x0, n_iter, f_ends)
+    if xtol is not None:
+        return _solve(f, jax.lax.stop_gradient(args), lo, hi, x0, n_iter, xtol)
     return _METHODS[method](f, jax.lax.stop_gradient(args), lo, hi, x0, n_iter)
 
 
@@ -126,9 +145,9 @@ def implicit_tangent(f, x, args, targs):
 
 
 @_root.defjvp
-def _root_jvp(f, n_iter, method, primals, tangents):
+def _root_jvp(f, n_iter, method, xtol, primals, tangents):
     args, lo, hi, x0, f_ends = primals
-    x, res = _root(f, args, lo, hi, x0, n_iter, method, f_ends)
+    x, res = _root(f, args, lo, hi, x0, n_iter, method, xtol, f_ends)
     return (x, res), (implicit_tangent(f, x, args, tangents[0]), jnp.zeros_like(res))
 
 
@@ -145,7 +164,7 @@ def _implicit_root_jvp(f, primals, tangents):
     return x, implicit_tangent(f, x, args, tangents[1])
 
 
-def root_scalar(f, args, lo, hi, x0=None, n_iter: int = 30, method: str = "newton"):
+def root_scalar(f, args, lo, hi, x0=None, n_iter: int = 30, method: str = "newton", xtol: float | None = None):
     """Root of ``f(x, args) = 0`` on ``[lo, hi]``, differentiable w.r.t. ``args``.
 
     Args:
@@ -155,10 +174,15 @@ def root_scalar(f, args, lo, hi, x0=None, n_iter: int = 30, method: str = "newto
         lo, hi: bracket with ``f(lo) * f(hi) <= 0`` (not differentiated: the root does
             not depend on the bracket).
         x0: initial guess inside the bracket (default: midpoint).
-        n_iter: static number of iterations.
+        n_iter: static number of iterations (with ``xtol``: at most this many).
         method: "newton" (safeguarded Newton, uses df/dx; best for cheap residuals with a
             good ``x0``) or "chandrupatla" (derivative-free bracketing; best for nested
             residuals that contain solves themselves).
+        xtol: optional static tolerance of "newton" (units of x): stop after the first Newton
+            step of at most ``xtol · max(1, |x|)`` and return the point it reaches (quadratic
+            convergence: its error is of the order of the step squared).  Under ``vmap`` the
+            batch runs until its slowest element has converged, never beyond ``n_iter``
+            evaluations.
 
     Returns:
         The root (scalar).  Use :func:`root_scalar_with_info` for the residual.
@@ -167,8 +191,10 @@ def root_scalar(f, args, lo, hi, x0=None, n_iter: int = 30, method: str = "newto
         x0 = 0.5 * (lo + hi)
     if method not in _METHODS:
         raise ValueError(f"method must be one of {tuple(_METHODS)}, got {method!r}")
+    if xtol is not None and method != "newton":
+        raise ValueError(f"xtol is an option of method 'newton' only, got method {method!r}")
     lo, hi, x0 = (lax.stop_gradient(jnp.asarray(v)) for v in (lo, hi, x0))
-    return _root(f, args, lo, hi, x0, n_iter, method, None)[0]
+    return _root(f, args, lo, hi, x0, n_iter, method, None if xtol is None else float(xtol), None)[0]
 
 
 def root_scalar_with_info(f, args, lo, hi, x0=None, n_iter: int = 30, method: str = "newton", f_ends=None):
@@ -184,4 +210,4 @@ def root_scalar_with_info(f, args, lo, hi, x0=None, n_iter: int = 30, method: st
     lo, hi, x0 = (lax.stop_gradient(jnp.asarray(v)) for v in (lo, hi, x0))
     if f_ends is not None:
         f_ends = tuple(lax.stop_gradient(jnp.asarray(v)) for v in f_ends)
-    return _root(f, args, lo, hi, x0, n_iter, method, f_ends)
+    return _root(f, args, lo, hi, x0, n_iter, method, None, f_ends)

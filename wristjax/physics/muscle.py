@@ -54,6 +54,7 @@ __all__ = [
 _EPS_ITERS = 12
 _LIF_ITERS = 10
 _LIF_ITERS_WARM = 4
+_LIF_XTOL_EPS = 100.0  # a cold l_if solve stops after a Newton step <= 100 eps (relative): converged
 
 
 # ---------------------------------------------------------------------------------------
@@ -265,7 +266,11 @@ def steady_state(theta, e_a, u_h, mp, variant: str = "full", guess=None, n_iter:
         _, eps_g = _spindle_from_lif((x0 - phi) / (1.0 - phi), a_if, mp)
         lif0 = (x0 - phi * (1.0 + eps_g)) / (1.0 - phi)
         steps = n_iter if n_iter is not None else (_LIF_ITERS if guess is None else _LIF_ITERS_WARM)
-        l_if = root_scalar(_q_fibre, args, lif_lo, lif_hi, lif0 if guess is None else guess, steps, "newton")
+        # a cold solve stops once converged (at most _LIF_ITERS evaluations; under vmap the batch's
+        # slowest element decides); warm starts and an explicit n_iter keep their fixed step count
+        cold = guess is None and n_iter is None
+        xtol = _LIF_XTOL_EPS * float(jnp.finfo(jnp.result_type(lif0)).eps) if cold else None
+        l_if = root_scalar(_q_fibre, args, lif_lo, lif_hi, lif0 if guess is None else guess, steps, "newton", xtol)
         l_m, eps_if = _spindle_from_lif(l_if, a_if, mp)
         # A slack muscle (the fibre pulls nothing: a f_l + F_pe = 0) balances for every
         # l_m >= l_rigid; the residual is flat there, so the implicit-function rule of the
