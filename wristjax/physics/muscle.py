@@ -230,8 +230,10 @@ def steady_state(theta, e_a, u_h, mp, variant: str = "full", guess=None, n_iter:
             spindle), "simplified" (rigid tendon, no reflex) or "no_muscle" (as
             "simplified", force reported 0); guess: optional warm start, the intrafusal
             length ``l_if`` of a nearby steady state (e.g. the previous iterate of an outer
-            solve).  With a guess the solve takes ``_LIF_ITERS_WARM`` Newton steps instead of
-            ``_LIF_ITERS``; check ``residual`` (the solve is bracketed, so a poor guess costs
+            solve).  With a guess the solve takes ``_LIF_ITERS_WARM`` Newton steps; without one
+            it stops once a Newton step is below ``_LIF_XTOL_EPS`` machine eps (relative), after
+            at most ``_LIF_ITERS`` evaluations (under ``vmap`` the batch's slowest element
+            decides); check ``residual`` (the solve is bracketed, so a poor guess costs
             accuracy, never a wrong bracket).
         n_iter: optional static number of Newton steps instead of those defaults (for callers
             whose guess is known to be close, e.g. the map's table-interpolated warm starts).
